@@ -1,0 +1,314 @@
+"""The extended Baum-Welch algorithm (paper section 4).
+
+EM in three named steps, after hmmlearn: `initial_stats` (zero expected counts),
+`accumulate` (the E-step of one trace adds its expected counts), `m_step` (new parameters
+from the counts). Extended as the paper describes:
+
+- tied parameters: the counts of every transition are pooled by the parameter it uses, so
+  the length distribution of a group gathers the branches out of both ends of every member
+  corridor, the sensor model gathers every state of a (sensor, class), and the actuator
+  model every state;
+- Dirichlet priors: the M-step adds pseudo-counts to the expected counts, so that short
+  traces give posterior estimates, not raw frequencies (the paper's coin example);
+- a `ConvergenceMonitor` that stops at a tolerance or an iteration cap and warns if the
+  objective (log-likelihood plus log-prior) drops, which EM never does.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pipeline.inference import ModelArrays, _run_forward, model_arrays
+from pipeline.kernels import backward_pass
+from pipeline.model import (
+    N_ACTIONS,
+    N_CLASSES,
+    N_OUTCOMES,
+    N_REPORTS,
+    N_SENSORS,
+    ModelParams,
+    Priors,
+)
+from pipeline.pomdp import N_COMBOS, Pomdp
+from pipeline.traces import NO_READING, Trace
+
+__all__ = [
+    "SufficientStats",
+    "ConvergenceMonitor",
+    "BaumWelchResult",
+    "initial_stats",
+    "accumulate",
+    "m_step",
+    "log_prior",
+    "baum_welch",
+]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class SufficientStats:
+    """Expected counts of one E-step, pooled by tied parameter.
+
+    lengths: flat, in `Pomdp.length_offset` order, shape (n_length_params,).
+    sensor: shape (N_SENSORS, N_CLASSES, N_REPORTS). actuator: shape (N_ACTIONS, N_OUTCOMES).
+    """
+
+    lengths: np.ndarray
+    sensor: np.ndarray
+    actuator: np.ndarray
+    log_likelihood: float = 0.0
+    steps: int = 0
+
+    def __add__(self, other: SufficientStats) -> SufficientStats:
+        return SufficientStats(
+            self.lengths + other.lengths,
+            self.sensor + other.sensor,
+            self.actuator + other.actuator,
+            self.log_likelihood + other.log_likelihood,
+            self.steps + other.steps,
+        )
+
+
+def initial_stats(pomdp: Pomdp) -> SufficientStats:
+    """Zero counts shaped for `pomdp`."""
+    return SufficientStats(
+        lengths=np.zeros(pomdp.n_length_params),
+        sensor=np.zeros((N_SENSORS, N_CLASSES, N_REPORTS)),
+        actuator=np.zeros((N_ACTIONS, N_OUTCOMES)),
+    )
+
+
+def _sensor_counts(
+    gamma_combo: np.ndarray, reports: np.ndarray, classes: np.ndarray
+) -> np.ndarray:
+    """Pool per-step class-triple posteriors into (sensor, class, report) counts.
+
+    gamma_combo: shape (T, N_COMBOS); reports: shape (T, 3); classes: shape (N_COMBOS, 3).
+    """
+    counts = np.zeros((N_SENSORS, N_CLASSES, N_REPORTS))
+    for k in range(N_SENSORS):
+        seen = reports[:, k] != NO_READING
+        # mass per (step, class) first, then into the step's report
+        per_class = np.zeros((int(seen.sum()), N_CLASSES))
+        for c in range(N_CLASSES):
+            per_class[:, c] = gamma_combo[seen][:, classes[:, k] == c].sum(axis=1)
+        r = reports[seen, k].astype(np.int64)
+        for c in range(N_CLASSES):
+            counts[k, c] += np.bincount(r, weights=per_class[:, c], minlength=N_REPORTS)
+    return counts
+
+
+def accumulate(
+    pomdp: Pomdp,
+    arrays: ModelArrays,
+    trace: Trace,
+    stats: SufficientStats,
+    initial: np.ndarray | None = None,
+) -> SufficientStats:
+    """E-step of one trace: add its expected counts and log-likelihood to `stats`."""
+    start, combo_lik, alpha, scale = _run_forward(arrays, trace, initial)
+    xi = np.zeros(len(arrays.dst))
+    gamma_combo = np.zeros((len(trace), N_COMBOS))
+    backward_pass(
+        arrays.row_ptr,
+        arrays.dst,
+        arrays.values,
+        arrays.n_states,
+        trace.actions,
+        combo_lik,
+        arrays.combo,
+        start,
+        alpha,
+        scale,
+        xi,
+        gamma_combo,
+        np.empty((0, 0)),
+    )
+    t = pomdp.transitions
+    has_length = t.length_index >= 0
+    lengths = np.bincount(
+        t.length_index[has_length], weights=xi[has_length], minlength=pomdp.n_length_params
+    )
+    actuator = np.bincount(
+        t.actuator_index, weights=xi, minlength=N_ACTIONS * N_OUTCOMES
+    ).reshape(N_ACTIONS, N_OUTCOMES)
+    sensor = _sensor_counts(gamma_combo, trace.reports, arrays.combo_classes)
+    return stats + SufficientStats(
+        lengths, sensor, actuator, float(np.log(scale).sum()), len(trace)
+    )
+
+
+def _normalise(counts: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """Normalise along the last axis; rows without any count keep `fallback`'s values."""
+    total = counts.sum(axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = counts / total
+    empty = np.broadcast_to(total <= 0, out.shape)
+    return np.where(empty, fallback, out)
+
+
+def m_step(
+    pomdp: Pomdp, stats: SufficientStats, priors: Priors, previous: ModelParams
+) -> ModelParams:
+    """New parameters: expected counts plus prior pseudo-counts, normalised per tie."""
+    lengths = {}
+    for group, offset in pomdp.length_offset.items():
+        n = pomdp.bounds[group].n_chains
+        counts = stats.lengths[offset : offset + n] + priors.length_prior(group, n)
+        lengths[group] = _normalise(counts, np.asarray(previous.lengths[group], dtype=float))
+    return ModelParams(
+        lengths=lengths,
+        sensor=_normalise(stats.sensor + priors.sensor, previous.sensor),
+        actuator=_normalise(stats.actuator + priors.actuator, previous.actuator),
+    )
+
+
+def log_prior(params: ModelParams, priors: Priors) -> float:
+    """log of the (unnormalised) Dirichlet prior density: sum of pseudo-count x log p."""
+
+    def term(alpha: np.ndarray, p: np.ndarray) -> float:
+        alpha = np.asarray(alpha, dtype=float)
+        used = alpha > 0
+        if not used.any():
+            return 0.0
+        with np.errstate(divide="ignore"):
+            return float((alpha[used] * np.log(np.asarray(p, dtype=float)[used])).sum())
+
+    total = term(priors.sensor, params.sensor) + term(priors.actuator, params.actuator)
+    for group, pmf in params.lengths.items():
+        total += term(priors.length_prior(group, len(pmf)), pmf)
+    return total
+
+
+@dataclass
+class ConvergenceMonitor:
+    """Decides when EM stops; warns when the objective drops (EM never lowers it).
+
+    tol: converged once an iteration changes the objective by less than this.
+    max_iter: the most EM iterations (M-steps) to run.
+    history: the objective after each E-step, the first under the starting parameters.
+    """
+
+    tol: float = 1e-2
+    max_iter: int = 100
+    history: list[float] = field(default_factory=list)
+
+    def report(self, objective: float) -> None:
+        if self.history and objective < self.history[-1] - max(1e-8, 1e-10 * abs(objective)):
+            drop = self.history[-1] - objective
+            warnings.warn(
+                f"EM objective dropped by {drop:.3g} at iteration {self.iterations} "
+                f"({self.history[-1]:.6g} -> {objective:.6g})",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+        self.history.append(objective)
+
+    @property
+    def iterations(self) -> int:
+        """EM iterations done: M-steps whose result has been evaluated."""
+        return max(0, len(self.history) - 1)
+
+    @property
+    def converged(self) -> bool:
+        return len(self.history) >= 2 and abs(self.history[-1] - self.history[-2]) < self.tol
+
+    @property
+    def done(self) -> bool:
+        return self.converged or self.iterations >= self.max_iter
+
+
+@dataclass(frozen=True)
+class BaumWelchResult:
+    """The fitted parameters and how the fit went.
+
+    log_likelihood is of the traces under `params`; objective adds the log-prior.
+    """
+
+    params: ModelParams
+    log_likelihood: float
+    objective: float
+    iterations: int
+    converged: bool
+    history: tuple[float, ...]
+    seconds: float
+    steps: int
+    previous: ModelParams
+    """The parameters one EM iteration before `params` (the same when none was run)."""
+    stopped: bool = False
+    """Whether `stop` ended the fit before convergence."""
+
+
+ProgressFn = Callable[[int, float], None]
+
+
+def expected_counts(
+    pomdp: Pomdp,
+    params: ModelParams,
+    traces: Sequence[Trace],
+    initial: np.ndarray | None = None,
+) -> SufficientStats:
+    """The E-step over several traces, each starting from belief `initial` (uniform)."""
+    arrays = model_arrays(pomdp, params)
+    stats = initial_stats(pomdp)
+    for trace in traces:
+        if len(trace):
+            stats = accumulate(pomdp, arrays, trace, stats, initial)
+    return stats
+
+
+def baum_welch(
+    pomdp: Pomdp,
+    params: ModelParams,
+    traces: Sequence[Trace],
+    priors: Priors | None = None,
+    max_iter: int = 100,
+    tol: float = 1e-2,
+    progress: ProgressFn | None = None,
+    initial: np.ndarray | None = None,
+    stop: Callable[[ModelParams, ModelParams], bool] | None = None,
+) -> BaumWelchResult:
+    """Fit `params` to `traces` by extended Baum-Welch, starting from `params`.
+
+    Each iteration is an M-step followed by the E-step of its result, which gives the new
+    parameters' log-likelihood; so `log_likelihood` always belongs to the returned `params`,
+    at the cost of one E-step more than M-steps. `max_iter` caps the M-steps.
+    """
+    priors = priors or Priors()
+    monitor = ConvergenceMonitor(tol=tol, max_iter=max_iter)
+    started = time.perf_counter()
+    previous, stopped = params, False
+    while True:
+        stats = expected_counts(pomdp, params, traces, initial)
+        objective = stats.log_likelihood + log_prior(params, priors)
+        monitor.report(objective)
+        if progress is not None:
+            progress(monitor.iterations, stats.log_likelihood)
+        if monitor.done:
+            break
+        if stop is not None and monitor.iterations and stop(previous, params):
+            stopped = True
+            break
+        previous, params = params, m_step(pomdp, stats, priors, params)
+    if not math.isfinite(objective):
+        log.warning("Baum-Welch objective is not finite: %s", objective)
+    return BaumWelchResult(
+        params=params,
+        log_likelihood=stats.log_likelihood,
+        objective=objective,
+        iterations=monitor.iterations,
+        converged=monitor.converged,
+        history=tuple(monitor.history),
+        seconds=time.perf_counter() - started,
+        steps=stats.steps,
+        previous=previous,
+        stopped=stopped,
+    )

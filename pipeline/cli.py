@@ -1,0 +1,171 @@
+"""The `growbw` command line (CONTRACT section 4): thin commands over the stages.
+
+Every user error (`GrowbwError`) becomes one line on stderr and exit status 2; an
+unexpected exception is reported in one line too (GROWBW_DEBUG=1 shows its traceback).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import sys
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
+
+import typer
+
+from pipeline.errors import GrowbwError
+from pipeline.grow_bw import GrowSettings, LearnSettings
+from pipeline.progress import Progress
+
+__all__ = ["app", "main"]
+
+app = typer.Typer(
+    name="growbw",
+    help="Learn corridor lengths, sensor and actuator models from robot logs (GROW-BW).",
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_show_locals=False,
+    rich_markup_mode=None,
+)
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def user_errors(func: F) -> F:
+    """Turn a GrowbwError into one line on stderr and exit 2; never show a traceback."""
+
+    @functools.wraps(func)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return func(*args, **kwargs)
+        except GrowbwError as err:
+            typer.echo(str(err), err=True)
+            raise typer.Exit(code=2) from None
+        except KeyboardInterrupt:
+            typer.echo("interrupted", err=True)
+            raise typer.Exit(code=130) from None
+        except (typer.Exit, typer.Abort):
+            raise
+        except Exception as err:  # a bug: say so in one line
+            if os.environ.get("GROWBW_DEBUG"):
+                traceback.print_exc()
+            where = traceback.extract_tb(err.__traceback__)[-1]
+            typer.echo(
+                f"internal error: {type(err).__name__}: {err} "
+                f"(at {Path(where.filename).name}:{where.lineno}; GROWBW_DEBUG=1 shows the traceback)",
+                err=True,
+            )
+            raise typer.Exit(code=1) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+ExistingFile = Annotated[Path, typer.Option(exists=True, dir_okay=False, readable=True)]
+
+
+@app.command()
+@user_errors
+def learn(
+    inputs: Annotated[list[Path], typer.Argument(help="reports tables (.parquet) or logs", exists=True)],
+    map_path: Annotated[Path, typer.Option("--map", exists=True, dir_okay=False, help="topological map (YAML)")],
+    out: Annotated[Path, typer.Option("--out", help="directory for the learned tables")],
+    algorithm: Annotated[str, typer.Option(help="grow-bw or bw")] = "grow-bw",
+    min_m: Annotated[int, typer.Option("--min-m", min=1, help="shortest length of corridors the map leaves open")] = 2,
+    max_m: Annotated[int | None, typer.Option("--max-m", min=2, help="cap on growth (grow-bw, default 50) or fixed lmax (bw, default 14)")] = None,
+    iterations: Annotated[int, typer.Option(min=1, help="most EM iterations per Baum-Welch call")] = 100,
+    tol: Annotated[float, typer.Option(min=0.0, help="EM stops when the log-likelihood gains less")] = 1e-2,
+    memory_mb: Annotated[int | None, typer.Option("--memory-mb", min=1, help="bound on the learner's memory")] = None,
+    seed: Annotated[int, typer.Option(help="seed of the run")] = 0,
+    x: Annotated[int, typer.Option("--x", min=0, help="GROW-BW X: initial range above lmin")] = 0,
+    y: Annotated[int, typer.Option("--y", min=0, help="GROW-BW Y: top of the range below lmax")] = 0,
+    z: Annotated[int, typer.Option("--z", min=0, help="GROW-BW Z: growth step minus one")] = 1,
+    p: Annotated[float, typer.Option("--p", min=0.0, max=1.0, help="GROW-BW P: top mass that triggers growth")] = 0.05,
+    q: Annotated[float, typer.Option("--q", min=0.0, max=1.0, help="self-transition probability of open-ended chains")] = 0.5,
+    force: Annotated[bool, typer.Option(help="learn again even if the output is up to date")] = False,
+) -> None:
+    """Learn the map's lengths and the robot's models; write the tables into OUT."""
+    from stages.learn import learn_inputs
+
+    if algorithm not in ("grow-bw", "bw"):
+        raise GrowbwError(f"--algorithm: {algorithm!r} is not one of grow-bw, bw")
+    if not 0.0 < q < 1.0:
+        raise GrowbwError(f"--q: {q} must be strictly between 0 and 1")
+    settings = LearnSettings(
+        algorithm=algorithm,
+        min_m=min_m,
+        max_m=max_m,
+        iterations=iterations,
+        tol=tol,
+        grow=GrowSettings(x=x, y=y, z=z, p=p, q=q),
+        seed=seed,
+        memory_mb=memory_mb,
+    )
+    outcome = learn_inputs(inputs, map_path, out, settings, progress=Progress(), force=force)
+    if outcome.result is None:
+        typer.echo(f"{out}: up to date (run {outcome.run_id})")
+    else:
+        typer.echo(outcome.summary())
+
+
+@app.command()
+@user_errors
+def evaluate(
+    run_dir: Annotated[Path, typer.Argument(exists=True, file_okay=False, help="a learned run's directory")],
+    truth: Annotated[Path, typer.Option(exists=True, dir_okay=False, help="truth CSV corridor,length_m")],
+    tolerance_m: Annotated[int, typer.Option("--tolerance-m", min=0, help="error allowed before a corridor counts as a mistake")] = 0,
+) -> None:
+    """Count mistakes against the truth (paper, Table 1); write metrics.parquet."""
+    from stages.evaluate import evaluate_run
+
+    ev = evaluate_run(run_dir, truth, tolerance_m)
+    typer.echo(f"{'corridor':<12} {'group':<20} {'learned':>7} {'true':>5} {'p':>5}")
+    for s in ev.scores:
+        mark = "  <- mistake" if ev.is_mistake(s) else ""
+        typer.echo(f"{s.corridor:<12} {s.grp:<20} {s.learned_m:>7} {s.true_m:>5} {s.probability:>5.2f}{mark}")
+    within = f" (tolerance {ev.tolerance_m} m)" if ev.tolerance_m else ""
+    typer.echo(
+        f"mistakes{within}: {ev.corridor_mistakes} of {len(ev.scores)} corridors, "
+        f"{ev.group_mistakes} of {ev.groups} groups; largest error {ev.max_error_m} m"
+    )
+
+
+@app.command()
+@user_errors
+def sample(
+    map_path: Annotated[Path, typer.Option("--map", exists=True, dir_okay=False)],
+    truth: Annotated[Path, typer.Option(exists=True, dir_okay=False)],
+    out: Annotated[Path, typer.Option(help="reports table to write (.parquet)")],
+    seed: Annotated[int, typer.Option()] = 0,
+    coverage: Annotated[int, typer.Option(min=1, help="traversals of every corridor")] = 1,
+    traces: Annotated[int, typer.Option(min=1, help="number of traces")] = 2,
+) -> None:
+    """Sample traces from the POMDP itself (the known-model case), as a reports table."""
+    from stages.sample import sample_reports
+
+    sampled = sample_reports(map_path, truth, out, seed, coverage, traces)
+    steps = sum(len(t) for t in sampled)
+    typer.echo(f"{out}: {len(sampled)} traces, {steps} steps")
+
+
+@app.command()
+@user_errors
+def query(
+    run_dir: Annotated[Path, typer.Argument(exists=True, file_okay=False, help="directory of tables")],
+    sql: Annotated[str, typer.Argument(help="SQL over views named after the tables")],
+) -> None:
+    """Run DuckDB SQL over the Parquet tables of a directory, one view per table."""
+    from pipeline.catalog import query_directory
+
+    typer.echo(query_directory(run_dir, sql))
+
+
+def main() -> None:
+    """Console entry point."""
+    app(prog_name="growbw")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,29 @@
+"""One exception hierarchy: the CLI turns any `GrowbwError` into one line on stderr, exit 2."""
+
+from __future__ import annotations
+
+__all__ = ["GrowbwError", "MapError", "LogError", "ModelError", "TruthError", "ReportsError"]
+
+
+class GrowbwError(Exception):
+    """Base of every error a user can cause; its message is one line naming the file."""
+
+
+class MapError(GrowbwError):
+    """A topological map is malformed or inconsistent."""
+
+
+class TruthError(GrowbwError):
+    """A ground-truth file is malformed or does not match its map."""
+
+
+class LogError(GrowbwError):
+    """A robot log cannot be read or lacks what learning needs."""
+
+
+class ReportsError(GrowbwError):
+    """A reports table (action and feature reports) is malformed."""
+
+
+class ModelError(GrowbwError):
+    """The model cannot explain the data or was given inconsistent parameters."""

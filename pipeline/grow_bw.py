@@ -1,0 +1,371 @@
+"""GROW-BW (paper section 5): Baum-Welch inside a loop that grows the length bounds.
+
+Baum-Welch fits probabilities but never the structure, and the possible lengths of a
+corridor are structure. GROW-BW starts every group with a short range and grows it where
+the learned distribution says the true length may lie beyond:
+
+1. lmax(g) := lmin(g) + X + 1, and p_g uniform over [lmin, lmax] (the longest chain
+   open-ended, so every length >= lmin stays possible: its self-transition has
+   probability Q).
+2. Compile the POMDP; run the extended Baum-Welch on all traces.
+3. For each group g, if Pr(l >= lmax(g) - Y) > P (the mass at the top of the range, the
+   open-ended chain included), grow lmax(g) by Z + 1, up to the cap.
+4. Repeat from 2 until no group grows.
+
+With X = 0, Y = 0, Z = 1, P = Q = 0.05 and lmin = 2 it starts at lmax = 3 and grows by
+2 m, as in the paper's experiment. Each Baum-Welch call starts warm from the last one:
+sensor and actuator models as learned, and the length probabilities mapped onto the grown
+range (`regrid_lengths`). Small P and larger X, Y and Z make it less myopic (section 5).
+
+`learn` runs either GROW-BW or the extended Baum-Welch alone on fixed bounds [2, 14].
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pipeline.baum_welch import BaumWelchResult, baum_welch
+from pipeline.errors import ModelError
+from pipeline.model import (
+    LengthBounds,
+    ModelParams,
+    Priors,
+    factory_actuator_model,
+    factory_sensor_model,
+    sketch_lengths,
+    uniform_lengths,
+)
+from pipeline.pomdp import Pomdp, compile_pomdp
+from pipeline.topomap import LengthGroup, TopoMap
+from pipeline.traces import Trace
+
+__all__ = [
+    "GrowSettings",
+    "LearnSettings",
+    "RoundRecord",
+    "LearnResult",
+    "initial_bounds",
+    "fixed_bounds",
+    "grow_bounds",
+    "regrid_lengths",
+    "initial_params",
+    "make_priors",
+    "learn",
+]
+
+
+@dataclass(frozen=True)
+class GrowSettings:
+    """GROW-BW's parameters, named as in the paper.
+
+    x: initial range above lmin; y: how far below lmax the "top" begins; z: growth step
+    minus one; p: mass at the top that triggers growth; q: self-transition probability
+    of the open-ended chain.
+    """
+
+    x: int = 0
+    y: int = 0
+    z: int = 1
+    p: float = 0.05
+    q: float = 0.5
+    max_rounds: int = 100
+
+
+@dataclass(frozen=True)
+class LearnSettings:
+    """Everything a learning run depends on besides the map and the traces.
+
+    min_m / max_m: bounds for groups whose map gives none; for GROW-BW `max_m` caps growth
+    (default 50 m), for plain Baum-Welch it is the fixed lmax (default 14 m, the paper's).
+    Prior strengths are pseudo-counts: in total per length distribution, per row of the
+    sensor model and per row of the actuator model, centred on the factory models.
+    """
+
+    algorithm: str = "grow-bw"
+    min_m: int = 2
+    max_m: int | None = None
+    iterations: int = 100
+    tol: float = 1e-2
+    grow: GrowSettings = field(default_factory=GrowSettings)
+    length_prior: float = 0.5
+    sensor_prior: float = 50.0
+    actuator_prior: float = 50.0
+    seed: int = 0
+    memory_mb: int | None = None
+    early_growth: bool = True
+
+    @property
+    def cap_m(self) -> int:
+        if self.max_m is not None:
+            return self.max_m
+        return 50 if self.algorithm == "grow-bw" else 14
+
+
+@dataclass(frozen=True)
+class RoundRecord:
+    """One Baum-Welch call of a run: its model's size and how the fit went."""
+
+    round: int
+    bounds: Mapping[str, LengthBounds]
+    states: int
+    transitions: int
+    iterations: int
+    log_likelihood: float
+    seconds: float
+    grown: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class LearnResult:
+    """A learned model and the record of how it was learned."""
+
+    pomdp: Pomdp
+    params: ModelParams
+    rounds: tuple[RoundRecord, ...]
+    settings: LearnSettings
+    seconds: float
+    steps: int
+    traces: int
+
+    @property
+    def iterations(self) -> int:
+        return sum(r.iterations for r in self.rounds)
+
+    @property
+    def log_likelihood(self) -> float:
+        return self.rounds[-1].log_likelihood
+
+
+def _lmin(group: LengthGroup, settings: LearnSettings) -> int:
+    return group.min_m if group.min_m is not None else min(settings.min_m, _cap(group, settings))
+
+
+def _cap(group: LengthGroup, settings: LearnSettings) -> int:
+    return group.max_m if group.max_m is not None else max(settings.cap_m, 2)
+
+
+def _bounds(lmin: int, lmax: int, group: LengthGroup) -> LengthBounds:
+    """Bounds [lmin, lmax]; open-ended unless lmax is the map's hard bound."""
+    hard = group.max_m is not None and lmax >= group.max_m
+    lmax = max(lmax, lmin + 1) if not hard else lmax
+    return LengthBounds(lmin, lmax, open_ended=not hard)
+
+
+def fixed_bounds(topomap: TopoMap, settings: LearnSettings) -> dict[str, LengthBounds]:
+    """Plain Baum-Welch's bounds: [min_m, max_m] for every group the map leaves open."""
+    return {g.name: _bounds(_lmin(g, settings), _cap(g, settings), g) for g in topomap.groups}
+
+
+def initial_bounds(topomap: TopoMap, settings: LearnSettings) -> dict[str, LengthBounds]:
+    """GROW-BW's start: lmax = lmin + X + 1, stretched to cover a sketched length."""
+    out = {}
+    for g in topomap.groups:
+        lmin, cap = _lmin(g, settings), _cap(g, settings)
+        lmax = lmin + settings.grow.x + 1
+        if g.sketch_m is not None:
+            lmax = max(lmax, int(math.ceil(g.sketch_m)) + 2)
+        out[g.name] = _bounds(lmin, min(lmax, cap), g)
+    return out
+
+
+def top_mass(pmf: np.ndarray, bounds: LengthBounds, y: int) -> float:
+    """Pr(l >= lmax - Y): the mass at the top of the range, the open-ended chain included."""
+    return float(np.asarray(pmf)[bounds.lengths >= bounds.lmax - y].sum())
+
+
+def grow_bounds(
+    topomap: TopoMap,
+    bounds: Mapping[str, LengthBounds],
+    lengths: Mapping[str, np.ndarray],
+    settings: LearnSettings,
+    rising_from: Mapping[str, np.ndarray] | None = None,
+) -> tuple[dict[str, LengthBounds], tuple[str, ...]]:
+    """Step 3: grow every group whose top mass Pr(l >= lmax - Y) exceeds P.
+
+    With `rising_from` (the lengths one EM iteration earlier), a group grows only if its
+    top mass is also not falling: the test that lets a Baum-Welch call stop early.
+    """
+    grow = settings.grow
+    out, grown = dict(bounds), []
+    for g in topomap.groups:
+        b = bounds[g.name]
+        cap = _cap(g, settings)
+        if not b.open_ended or b.lmax >= cap:
+            continue
+        top = top_mass(lengths[g.name], b, grow.y)
+        if top <= grow.p:
+            continue
+        if rising_from is not None and top < top_mass(rising_from[g.name], b, grow.y):
+            continue
+        out[g.name] = _bounds(b.lmin, min(b.lmax + grow.z + 1, cap), g)
+        grown.append(g.name)
+    return out, tuple(grown)
+
+
+def regrid_lengths(pmf: np.ndarray, old: LengthBounds, new: LengthBounds) -> np.ndarray:
+    """Map a length distribution onto new bounds, for a warm start.
+
+    Lengths in both ranges keep their probability. The mass of an open-ended chain that now
+    stands below lmax is spread evenly over the lengths it grew into: the old geometric
+    tail was a device of Q, not a belief, and Baum-Welch cannot revive a probability that
+    is (nearly) zero. A little uniform mass keeps every new length reachable.
+    """
+    pmf = np.asarray(pmf, dtype=float)
+    out = np.zeros(new.n_chains)
+    for k, length in enumerate(old.lengths):
+        if old.open_ended and length == old.lmax and new.lmax > old.lmax:
+            span = (new.lengths >= length)
+            out[span] += pmf[k] / span.sum()
+        elif new.lmin <= length <= new.lmax:
+            out[length - new.lmin] += pmf[k]
+        elif length > new.lmax:
+            out[-1] += pmf[k]
+        else:
+            out[0] += pmf[k]
+    out = out / out.sum() if out.sum() > 0 else uniform_lengths(new)
+    return 0.99 * out + 0.01 * uniform_lengths(new)
+
+
+def _base_lengths(group: LengthGroup, bounds: LengthBounds) -> np.ndarray:
+    if group.sketch_m is not None:
+        return sketch_lengths(bounds, group.sketch_m)
+    return uniform_lengths(bounds)
+
+
+def initial_params(topomap: TopoMap, bounds: Mapping[str, LengthBounds]) -> ModelParams:
+    """Factory sensor and actuator models; uniform (or sketched) lengths."""
+    return ModelParams(
+        lengths={g.name: _base_lengths(g, bounds[g.name]) for g in topomap.groups},
+        sensor=factory_sensor_model(),
+        actuator=factory_actuator_model(),
+    )
+
+
+def make_priors(
+    topomap: TopoMap, bounds: Mapping[str, LengthBounds], settings: LearnSettings
+) -> Priors:
+    """Dirichlet pseudo-counts centred on the factory models and the map's sketches."""
+    return Priors(
+        lengths={
+            g.name: settings.length_prior * _base_lengths(g, bounds[g.name])
+            for g in topomap.groups
+        },
+        sensor=settings.sensor_prior * factory_sensor_model(),
+        actuator=settings.actuator_prior * factory_actuator_model(),
+    )
+
+
+ProgressFn = Callable[[str], None]
+
+
+def _growth_is_due(
+    topomap: TopoMap, bounds: Mapping[str, LengthBounds], settings: LearnSettings
+) -> Callable[[ModelParams, ModelParams], bool]:
+    """Stop a Baum-Welch call once some group's top mass exceeds P and is still rising:
+    the call would end in growth, and EM in a model known to be too small is wasted."""
+
+    def due(previous: ModelParams, current: ModelParams) -> bool:
+        return bool(grow_bounds(topomap, bounds, current.lengths, settings, previous.lengths)[1])
+
+    return due
+
+
+def e_step_bytes(pomdp: Pomdp, traces: Sequence[Trace]) -> int:
+    """Memory the E-step needs: the longest trace's forward messages plus the model."""
+    longest = max((len(t) for t in traces), default=0)
+    return 8 * (longest * pomdp.n_states + 4 * pomdp.n_transitions)
+
+
+def _check_memory(pomdp: Pomdp, traces: Sequence[Trace], settings: LearnSettings) -> None:
+    if settings.memory_mb is None:
+        return
+    need = e_step_bytes(pomdp, traces) / 2**20
+    if need > settings.memory_mb:
+        msg = (
+            f"learning needs about {need:.0f} MiB ({pomdp.n_states} states x the longest trace), "
+            f"more than --memory-mb {settings.memory_mb}"
+        )
+        raise ModelError(msg)
+
+
+def learn(
+    topomap: TopoMap,
+    traces: Sequence[Trace],
+    settings: LearnSettings | None = None,
+    progress: ProgressFn | None = None,
+) -> LearnResult:
+    """Learn distance, sensor and actuator models from traces, by GROW-BW or plain BW."""
+    settings = settings or LearnSettings()
+    if settings.algorithm not in ("grow-bw", "bw"):
+        msg = f"unknown algorithm {settings.algorithm!r} (use grow-bw or bw)"
+        raise ValueError(msg)
+    started = time.perf_counter()
+    growing = settings.algorithm == "grow-bw"
+    bounds = initial_bounds(topomap, settings) if growing else fixed_bounds(topomap, settings)
+    params = initial_params(topomap, bounds)
+    rounds: list[RoundRecord] = []
+    for round_no in range(1, settings.grow.max_rounds + 1):
+        pomdp = compile_pomdp(topomap, bounds, q=settings.grow.q)
+        _check_memory(pomdp, traces, settings)
+        fit: BaumWelchResult = baum_welch(
+            pomdp,
+            params,
+            traces,
+            priors=make_priors(topomap, bounds, settings),
+            max_iter=settings.iterations,
+            tol=settings.tol,
+            stop=_growth_is_due(topomap, bounds, settings) if growing and settings.early_growth else None,
+        )
+        params = fit.params
+        new_bounds, grown = (
+            grow_bounds(
+                topomap,
+                bounds,
+                params.lengths,
+                settings,
+                rising_from=fit.previous.lengths if fit.stopped else None,
+            )
+            if growing
+            else (bounds, ())
+        )
+        rounds.append(
+            RoundRecord(
+                round=round_no,
+                bounds=dict(bounds),
+                states=pomdp.n_states,
+                transitions=pomdp.n_transitions,
+                iterations=fit.iterations,
+                log_likelihood=fit.log_likelihood,
+                seconds=fit.seconds,
+                grown=grown,
+            )
+        )
+        if progress is not None:
+            progress(
+                f"round {round_no}: {pomdp.n_states} states, {fit.iterations} EM iterations, "
+                f"log-likelihood {fit.log_likelihood:.2f}"
+                + (f", growing {len(grown)} group(s)" if grown else "")
+            )
+        if not grown:
+            break
+        params = params.with_lengths(
+            {
+                g: regrid_lengths(pmf, bounds[g], new_bounds[g]) if g in grown else pmf
+                for g, pmf in params.lengths.items()
+            }
+        )
+        bounds = new_bounds
+    return LearnResult(
+        pomdp=pomdp,
+        params=params,
+        rounds=tuple(rounds),
+        settings=settings,
+        seconds=time.perf_counter() - started,
+        steps=sum(len(t) for t in traces),
+        traces=len(traces),
+    )

@@ -1,0 +1,42 @@
+"""Content hashes: a log, a table or a run is identified by what it contains, not its name."""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Iterable
+from pathlib import Path
+
+__all__ = ["file_digest", "tree_digest", "digest_strings"]
+
+_CHUNK = 1 << 20
+
+
+def file_digest(path: Path) -> str:
+    """SHA-256 of a file's bytes, streamed (hex, 64 characters)."""
+    h = hashlib.sha256()
+    with Path(path).open("rb") as f:
+        while chunk := f.read(_CHUNK):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def tree_digest(path: Path) -> str:
+    """SHA-256 of a file, or of a directory's files (names and contents, sorted)."""
+    path = Path(path)
+    if path.is_file():
+        return file_digest(path)
+    h = hashlib.sha256()
+    for child in sorted(p for p in path.rglob("*") if p.is_file()):
+        h.update(str(child.relative_to(path)).encode())
+        h.update(bytes.fromhex(file_digest(child)))
+    return h.hexdigest()
+
+
+def digest_strings(parts: Iterable[str]) -> str:
+    """SHA-256 of a sequence of strings, each length-prefixed so that joins cannot collide."""
+    h = hashlib.sha256()
+    for part in parts:
+        data = part.encode()
+        h.update(len(data).to_bytes(8, "little"))
+        h.update(data)
+    return h.hexdigest()

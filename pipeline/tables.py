@@ -1,0 +1,120 @@
+"""Arrow schemas of every table (from `schemas/*.arrow.json`) and atomic Parquet I/O.
+
+A table is written to a temporary file beside its destination and renamed over it, so a
+reader sees the old file or the new one, never half of one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from schemas import SCHEMA_DIR
+
+__all__ = [
+    "table_schema",
+    "table_names",
+    "make_table",
+    "write_table",
+    "read_table",
+    "atomic_write_bytes",
+    "atomic_write_text",
+]
+
+_TYPES: dict[str, pa.DataType] = {
+    "string": pa.string(),
+    "int8": pa.int8(),
+    "int32": pa.int32(),
+    "int64": pa.int64(),
+    "float32": pa.float32(),
+    "float64": pa.float64(),
+    "bool": pa.bool_(),
+}
+
+
+def table_names() -> list[str]:
+    """Names of every table with a schema in `schemas/`."""
+    return sorted(p.name.removesuffix(".arrow.json") for p in SCHEMA_DIR.glob("*.arrow.json"))
+
+
+@cache
+def table_schema(name: str) -> pa.Schema:
+    """The Arrow schema of table `name`, with each field's description as metadata."""
+    path = SCHEMA_DIR / f"{name}.arrow.json"
+    doc = json.loads(path.read_text())
+    fields = [
+        pa.field(
+            f["name"],
+            _TYPES[f["type"]],
+            nullable=f["nullable"],
+            metadata={"description": f["description"]},
+        )
+        for f in doc["fields"]
+    ]
+    return pa.schema(fields, metadata={"table": name, "description": doc["description"]})
+
+
+def make_table(name: str, columns: Mapping[str, Sequence[Any] | Any]) -> pa.Table:
+    """Build table `name` from columns, cast to its schema; unknown or missing columns fail."""
+    schema = table_schema(name)
+    unknown = set(columns) - set(schema.names)
+    if unknown:
+        msg = f"table {name}: no such column(s) {', '.join(sorted(unknown))}"
+        raise KeyError(msg)
+    missing = [n for n in schema.names if n not in columns]
+    if missing:
+        msg = f"table {name}: missing column(s) {', '.join(missing)}"
+        raise KeyError(msg)
+    arrays = [pa.array(columns[f.name], type=f.type) for f in schema]
+    return pa.Table.from_arrays(arrays, schema=schema)
+
+
+def _temporary_beside(path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    return Path(tmp)
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    tmp = _temporary_beside(path)
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def write_table(table: pa.Table, path: Path, row_group_size: int | None = None) -> Path:
+    """Write a Parquet file atomically (temporary file, then rename)."""
+    path = Path(path)
+    tmp = _temporary_beside(path)
+    try:
+        pq.write_table(table, tmp, row_group_size=row_group_size, compression="zstd")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def read_table(name: str, path: Path) -> pa.Table:
+    """Read a Parquet table and check it has table `name`'s columns (extra ones are kept)."""
+    table = pq.read_table(path)
+    schema = table_schema(name)
+    missing = [n for n in schema.names if n not in table.column_names]
+    if missing:
+        msg = f"{path}: not a {name} table: missing column(s) {', '.join(missing)}"
+        raise ValueError(msg)
+    return table

@@ -1,0 +1,139 @@
+"""Execution traces: action and sensor reports in chronological order (paper section 4).
+
+In memory a trace is two small integer arrays; on disk it is rows of the `reports` table,
+one trace per `log_id`, with the names of `pipeline.model`'s enums as values.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from pipeline.errors import ReportsError
+from pipeline.model import N_SENSORS, Action, Report, Sensor
+from pipeline.tables import make_table, table_schema
+
+__all__ = [
+    "Trace",
+    "NO_READING",
+    "traces_to_table",
+    "traces_from_table",
+    "read_reports",
+]
+
+NO_READING = -1
+"""Report code of a sensor that gave no reading at a step (it counts as no evidence)."""
+
+_ACTION_CODES = {a.label: a.value for a in Action}
+_REPORT_CODES = {r.label: r.value for r in Report}
+
+
+@dataclass(frozen=True)
+class Trace:
+    """One execution trace.
+
+    actions: Action per step, shape (T,), int8.
+    reports: Report per step and virtual sensor (front, left, right), shape (T, 3), int8;
+        NO_READING where a sensor gave none.
+    t_ns: time of each step, int nanoseconds, shape (T,).
+    """
+
+    name: str
+    actions: np.ndarray
+    reports: np.ndarray
+    t_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+
+    def __post_init__(self) -> None:
+        actions = np.asarray(self.actions, dtype=np.int8)
+        reports = np.asarray(self.reports, dtype=np.int8).reshape(-1, N_SENSORS)
+        if reports.shape[0] != actions.shape[0]:
+            msg = f"trace {self.name}: {len(actions)} actions but {len(reports)} report rows"
+            raise ValueError(msg)
+        t_ns = np.asarray(self.t_ns, dtype=np.int64)
+        if t_ns.size == 0:
+            t_ns = np.arange(len(actions), dtype=np.int64)
+        object.__setattr__(self, "actions", actions)
+        object.__setattr__(self, "reports", reports)
+        object.__setattr__(self, "t_ns", t_ns)
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    def window(self, start: int, stop: int) -> Trace:
+        """Steps [start, stop) as a trace of their own."""
+        return Trace(
+            f"{self.name}[{start}:{stop}]",
+            self.actions[start:stop],
+            self.reports[start:stop],
+            self.t_ns[start:stop],
+        )
+
+
+def traces_to_table(traces: Sequence[Trace]) -> pa.Table:
+    """The `reports` table of some traces."""
+    labels = np.array([r.label for r in Report] + [None], dtype=object)
+    action_labels = np.array([a.label for a in Action], dtype=object)
+    cols: dict[str, list] = {n: [] for n in table_schema("reports").names}
+    for tr in traces:
+        n = len(tr)
+        cols["log_id"].extend([tr.name] * n)
+        cols["step"].extend(range(n))
+        cols["t_ns"].extend(tr.t_ns.tolist())
+        cols["action"].extend(action_labels[tr.actions].tolist())
+        for k, sensor in enumerate(Sensor):
+            cols[sensor.label].extend(labels[tr.reports[:, k]].tolist())
+    return make_table("reports", cols)
+
+
+def _codes(column: pa.ChunkedArray, codes: dict[str, int], source: str, what: str) -> np.ndarray:
+    values = column.to_numpy(zero_copy_only=False)
+    out = np.full(len(values), NO_READING, dtype=np.int8)
+    for label, code in codes.items():
+        out[values == label] = code
+    bad = ~np.isin(values, list(codes)) & (values != None)  # noqa: E711 (object array)
+    if what == "action":
+        bad |= values == None  # noqa: E711
+    if bad.any():
+        first = values[np.flatnonzero(bad)[0]]
+        msg = f"{source}: column {what}: {first!r} is not one of {', '.join(codes)}"
+        raise ReportsError(msg)
+    return out
+
+
+def traces_from_table(table: pa.Table, source: str = "<reports>") -> list[Trace]:
+    """Split a `reports` table into traces, one per log_id, ordered by step."""
+    missing = [n for n in table_schema("reports").names if n not in table.column_names]
+    if missing:
+        msg = f"{source}: not a reports table: missing column(s) {', '.join(missing)}"
+        raise ReportsError(msg)
+    if table.num_rows == 0:
+        return []
+    table = table.sort_by([("log_id", "ascending"), ("step", "ascending")])
+    actions = _codes(table["action"], _ACTION_CODES, source, "action")
+    reports = np.stack(
+        [_codes(table[s.label], _REPORT_CODES, source, s.label) for s in Sensor], axis=1
+    )
+    t_ns = table["t_ns"].to_numpy()
+    log_ids = table["log_id"].to_numpy(zero_copy_only=False)
+    traces = []
+    for log_id in pc.unique(table["log_id"]).to_pylist():
+        rows = np.flatnonzero(log_ids == log_id)
+        traces.append(Trace(str(log_id), actions[rows], reports[rows], t_ns[rows]))
+    return traces
+
+
+def read_reports(path: Path) -> list[Trace]:
+    """Read the traces of a `reports` Parquet file."""
+    try:
+        table = pq.read_table(path)
+    except FileNotFoundError:
+        raise ReportsError(f"{path}: no such file") from None
+    except (pa.ArrowInvalid, OSError) as err:
+        raise ReportsError(f"{path}: not a Parquet file ({err})") from err
+    return traces_from_table(table, str(path))

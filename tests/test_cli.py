@@ -1,0 +1,98 @@
+"""The command line through typer's CliRunner: exit codes, one-line errors, outputs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from pipeline.cli import app
+from pipeline.tables import table_schema
+from tests.conftest import EXAMPLES
+
+MAP = EXAMPLES / "koenig96" / "map.yaml"
+TRUTH = EXAMPLES / "koenig96" / "truth.csv"
+
+
+@pytest.fixture(scope="module")
+def learned(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("run")
+    runner = CliRunner()
+    r = runner.invoke(app, ["sample", "--map", str(MAP), "--truth", str(TRUTH), "--out", str(out / "reports.parquet"), "--seed", "3"])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["learn", str(out / "reports.parquet"), "--map", str(MAP), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "grow-bw:" in r.output and "states" in r.output
+    return out
+
+
+def test_learn_writes_every_table_with_its_schema(learned):
+    for name in ("corridors", "corridor_lengths", "sensor_model", "actuator_model", "runs", "rounds"):
+        table = pq.read_table(learned / f"{name}.parquet")
+        assert table.schema.equals(table_schema(name), check_metadata=False), name
+    corridors = pq.read_table(learned / "corridors.parquet").to_pylist()
+    assert len(corridors) == 21
+    cl = pq.read_table(learned / "corridor_lengths.parquet").to_pylist()
+    for c in corridors:
+        rows = [r for r in cl if r["corridor"] == c["corridor"]]
+        assert sum(r["probability"] for r in rows) == pytest.approx(1.0)
+        assert [r["open_ended"] for r in rows].count(True) == (1 if c["open_ended"] else 0)
+        assert {r["length_m"] for r in rows} == set(range(c["min_m"], c["max_m"] + 1))
+
+
+def test_rerun_is_up_to_date_and_tables_are_identical(learned):
+    before = {p.name: pq.read_table(p) for p in learned.glob("*.parquet") if p.name != "runs.parquet"}
+    r = CliRunner().invoke(app, ["learn", str(learned / "reports.parquet"), "--map", str(MAP), "--out", str(learned)])
+    assert r.exit_code == 0 and "up to date" in r.output
+    forced = CliRunner().invoke(app, ["learn", str(learned / "reports.parquet"), "--map", str(MAP), "--out", str(learned), "--force"])
+    assert forced.exit_code == 0
+    for name, table in before.items():  # all but wall time, which no rerun repeats
+        again = pq.read_table(learned / name)
+        if "seconds" in table.column_names:
+            table, again = table.drop_columns(["seconds"]), again.drop_columns(["seconds"])
+        assert again.equals(table), name
+
+
+def test_evaluate_prints_and_writes_metrics(learned):
+    r = CliRunner().invoke(app, ["evaluate", str(learned), "--truth", str(TRUTH)])
+    assert r.exit_code == 0, r.output
+    metrics = pq.read_table(learned / "metrics.parquet").to_pylist()[0]
+    assert metrics["corridors"] == 21 and metrics["groups"] == 8
+    assert f"mistakes: {metrics['corridor_mistakes']} of 21 corridors" in r.output
+
+
+def test_query_runs_sql_over_the_tables(learned):
+    r = CliRunner().invoke(app, ["query", str(learned), "select count(*) as n from corridors where probability > 0"])
+    assert r.exit_code == 0, r.output
+    assert r.output.split() == ["n", "21"]
+    bad = CliRunner().invoke(app, ["query", str(learned), "select * from nosuchtable"])
+    assert bad.exit_code == 2 and "query failed" in bad.output
+
+
+def test_bad_map_is_one_line_and_exit_2(tmp_path, learned):
+    bad = tmp_path / "map.yaml"
+    bad.write_text(MAP.read_text().replace("heading: E}", "heading: NE}", 1))
+    r = CliRunner().invoke(app, ["learn", str(learned / "reports.parquet"), "--map", str(bad), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2
+    assert r.output.strip() == f"{bad}: corridors.c1.heading: 'NE' is not one of N, E, S, W"
+    assert not (tmp_path / "o").exists()
+
+
+def test_bad_reports_and_truth(tmp_path, learned):
+    junk = tmp_path / "junk.parquet"
+    junk.write_bytes(b"not parquet at all")
+    r = CliRunner().invoke(app, ["learn", str(junk), "--map", str(MAP), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2 and "junk.parquet: not a Parquet file" in r.output
+    truth = tmp_path / "truth.csv"
+    truth.write_text("corridor,length_m\nc1,four\n")
+    r = CliRunner().invoke(app, ["evaluate", str(learned), "--truth", str(truth)])
+    assert r.exit_code == 2 and r.output.strip() == f"{truth}: line 2: length_m 'four' is not a whole number"
+    r = CliRunner().invoke(app, ["learn", str(learned / "reports.parquet"), "--map", str(MAP), "--out", str(tmp_path / "o"), "--algorithm", "em"])
+    assert r.exit_code == 2 and "--algorithm: 'em' is not one of grow-bw, bw" in r.output
+
+
+def test_memory_bound_is_enforced(tmp_path, learned):
+    r = CliRunner().invoke(app, ["learn", str(learned / "reports.parquet"), "--map", str(MAP), "--out", str(tmp_path / "o"), "--memory-mb", "1", "--algorithm", "bw"])
+    assert r.exit_code == 2 and "more than --memory-mb 1" in r.output

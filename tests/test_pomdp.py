@@ -1,0 +1,166 @@
+"""The POMDP compiler: chains, shared ends, turns, walls, the open-ended chain, sizes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pipeline.model import (
+    Action,
+    LengthBounds,
+    ModelParams,
+    Outcome,
+    SensorClass,
+    factory_actuator_model,
+    factory_sensor_model,
+)
+from pipeline.pomdp import compile_pomdp
+from pipeline.topomap import Heading
+from tests.conftest import tiny_map
+
+EXACT = np.array([[1.0, 0, 0, 0], [0, 0, 0, 1.0], [0, 1.0, 0, 0]])
+
+
+def params_for(pomdp, actuator=EXACT, lengths=None):
+    lengths = lengths or {g: np.full(b.n_chains, 1 / b.n_chains) for g, b in pomdp.bounds.items()}
+    return ModelParams(lengths, factory_sensor_model(), actuator)
+
+
+def successors(pomdp, values, state, action):
+    t = pomdp.transitions
+    row = int(action) * pomdp.n_states + state
+    lo, hi = t.row_ptr[row], t.row_ptr[row + 1]
+    return {int(d): float(v) for d, v in zip(t.dst[lo:hi], values[lo:hi]) if v > 0}
+
+
+def node_state(pomdp, name, heading):
+    return 4 * list(pomdp.topomap.nodes).index(name) + int(heading)
+
+
+def test_exactly_l_forward_actions_cross_chain_l_both_ways():
+    topomap = tiny_map((5,))
+    pomdp = compile_pomdp(topomap, {"c0": LengthBounds(2, 6, open_ended=False)})
+    values = pomdp.transition_values(params_for(pomdp))
+    for start, end, heading in (("J0", "J1", Heading.E), ("J1", "J0", Heading.W)):
+        first = successors(pomdp, values, node_state(pomdp, start, heading), Action.FORWARD)
+        assert len(first) == 5  # one branch per chain, each with probability 1/5
+        assert all(v == pytest.approx(0.2) for v in first.values())
+        arrivals = {}
+        for state in first:
+            steps = 1
+            while pomdp.locations.node[state // 4] < 0:
+                (state,) = successors(pomdp, values, state, Action.FORWARD)
+                steps += 1
+            arrivals[steps] = state
+        assert sorted(arrivals) == [2, 3, 4, 5, 6]
+        assert set(arrivals.values()) == {node_state(pomdp, end, heading)}  # shared end state
+
+
+def test_turning_around_inside_a_chain_stays_on_it():
+    pomdp = compile_pomdp(tiny_map((5,)), {"c0": LengthBounds(3, 5, open_ended=False)})
+    values = pomdp.transition_values(params_for(pomdp))
+    cells = np.flatnonzero(pomdp.locations.corridor >= 0)
+    for loc in cells:
+        state = 4 * int(loc) + Heading.E
+        for _ in range(2):
+            (state,) = successors(pomdp, values, state, Action.TURN_LEFT)
+        assert state == 4 * int(loc) + Heading.W
+
+
+def test_turns_everywhere_forward_not_into_walls():
+    topomap = tiny_map((3, 2))
+    pomdp = compile_pomdp(topomap, {"c0": LengthBounds(2, 4), "c1": LengthBounds(1, 3)})
+    rows = np.diff(pomdp.transitions.row_ptr).reshape(3, -1)
+    assert (rows[Action.TURN_LEFT] == 4).all() and (rows[Action.TURN_RIGHT] == 4).all()
+    for state in range(pomdp.n_states):
+        loc, heading = state // 4, Heading(int(pomdp.heading[state]))
+        facing = pomdp.locations.side_class[loc, heading]
+        assert (rows[Action.FORWARD, state] > 0) == (facing == SensorClass.CORRIDOR)
+    # the door at J0 is seen by the sensors but cannot be driven into
+    assert pomdp.locations.side_class[0, Heading.N] == SensorClass.DOOR
+    assert rows[Action.FORWARD, node_state(pomdp, "J0", Heading.N)] == 0
+
+
+def test_unintended_orientations_follow_the_actuator_model():
+    pomdp = compile_pomdp(tiny_map((3,)), {"c0": LengthBounds(3, 3, open_ended=False)})
+    values = pomdp.transition_values(params_for(pomdp, actuator=factory_actuator_model()))
+    start = node_state(pomdp, "J0", Heading.N)
+    outcome = successors(pomdp, values, start, Action.TURN_RIGHT)
+    act = factory_actuator_model()[Action.TURN_RIGHT]
+    for o in Outcome:
+        assert outcome[node_state(pomdp, "J0", Heading.N.turned(int(o)))] == pytest.approx(act[o])
+
+
+@pytest.mark.parametrize("q", [0.05, 0.5])
+def test_open_ended_chain_gives_the_geometric_tail(q):
+    """p(l) = (1 - sum_{l' < lmax} p(l')) (1 - Q) Q^(l - lmax) for l >= lmax (paper, section 5)."""
+    bounds = LengthBounds(2, 5, open_ended=True)
+    pomdp = compile_pomdp(tiny_map((4,)), {"c0": bounds}, q=q)
+    pmf = np.array([0.1, 0.2, 0.3, 0.4])
+    values = pomdp.transition_values(params_for(pomdp, lengths={"c0": pmf}))
+    # distribution of the number of forward steps from J0 to J1 (exact actions)
+    belief = {node_state(pomdp, "J0", Heading.E): 1.0}
+    arrived = np.zeros(40)
+    for step in range(1, 40):
+        nxt: dict[int, float] = {}
+        for s, p in belief.items():
+            for d, v in successors(pomdp, values, s, Action.FORWARD).items():
+                if pomdp.locations.node[d // 4] >= 0:
+                    arrived[step] += p * v
+                else:
+                    nxt[d] = nxt.get(d, 0.0) + p * v
+        belief = nxt
+    for length in range(2, 5):
+        assert arrived[length] == pytest.approx(pmf[length - 2])
+    for length in range(5, 30):
+        assert arrived[length] == pytest.approx(pmf[-1] * (1 - q) * q ** (length - 5))
+
+
+def expected_size(topomap, bounds):
+    """States and transitions by counting: 4 orientations per location, 4 outcomes per move."""
+    states = 4 * len(topomap.nodes)
+    moves = 0
+    for name in topomap.corridors:
+        b = bounds[topomap.group_of(name).name]
+        cells = sum(length - 1 for length in b.lengths)
+        states += 4 * cells
+        moves += 2 * b.n_chains + 2 * cells + (2 if b.open_ended else 0)
+    return states, 2 * 4 * states + 4 * moves
+
+
+def test_sizes_of_the_paper_experiment(koenig96):
+    """21 corridors, lmin = 2, lmax = 14: the paper reports 6672 states, 80346 transitions."""
+    bounds = {g.name: LengthBounds(2, 14) for g in koenig96.groups}
+    pomdp = compile_pomdp(koenig96, bounds)
+    assert (pomdp.n_states, pomdp.n_transitions) == expected_size(koenig96, bounds)
+    assert (pomdp.n_states, pomdp.n_transitions) == (7712, 79336)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    lengths=st.lists(st.integers(1, 5), min_size=1, max_size=3),
+    extra=st.integers(0, 3),
+    open_ended=st.booleans(),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_every_defined_row_is_a_distribution(lengths, extra, open_ended, seed):
+    rng = np.random.default_rng(seed)
+    topomap = tiny_map(tuple(lengths))
+    bounds = {}
+    for i, lmin in enumerate(lengths):
+        lmax = max(lmin + extra, 2 if open_ended else lmin)
+        bounds[f"c{i}"] = LengthBounds(lmin, lmax, open_ended)
+    pomdp = compile_pomdp(topomap, bounds, q=float(rng.uniform(0.01, 0.99)))
+    params = ModelParams(
+        {g: rng.dirichlet(np.ones(b.n_chains)) for g, b in bounds.items()},
+        rng.dirichlet(np.ones(5), size=(3, 3)),
+        rng.dirichlet(np.ones(4), size=3),
+    )
+    values = pomdp.transition_values(params)
+    sums = np.add.reduceat(values, pomdp.transitions.row_ptr[:-1]) if len(values) else []
+    defined = np.diff(pomdp.transitions.row_ptr) > 0
+    np.testing.assert_allclose(np.asarray(sums)[defined], 1.0, rtol=1e-12)
+    assert (pomdp.transitions.dst < pomdp.n_states).all()
+    assert expected_size(topomap, bounds) == (pomdp.n_states, pomdp.n_transitions)
