@@ -95,6 +95,8 @@ class LearnSettings:
     length_prior: float = 0.5
     sensor_prior: float = 50.0
     actuator_prior: float = 50.0
+    use_xy: bool = True
+    """Take the map's sketch coordinates as a (weaker) guess where it gives no sketch_m."""
     seed: int = 0
     memory_mb: int | None = None
     early_growth: bool = True
@@ -161,14 +163,25 @@ def fixed_bounds(topomap: TopoMap, settings: LearnSettings) -> dict[str, LengthB
     return {g.name: _bounds(_lmin(g, settings), _cap(g, settings), g) for g in topomap.groups}
 
 
+def length_guess(group: LengthGroup, settings: LearnSettings) -> tuple[float, float] | None:
+    """The map's guess of a group's length and its relative spread: a person's sketch_m
+    (spread 20 %), else the length the sketch coordinates draw (25 %: they are rough)."""
+    if group.sketch_m is not None:
+        return group.sketch_m, 0.2
+    if settings.use_xy and group.xy_m is not None:
+        return group.xy_m, 0.25
+    return None
+
+
 def initial_bounds(topomap: TopoMap, settings: LearnSettings) -> dict[str, LengthBounds]:
-    """GROW-BW's start: lmax = lmin + X + 1, stretched to cover a sketched length."""
+    """GROW-BW's start: lmax = lmin + X + 1, stretched to cover a guessed length."""
     out = {}
     for g in topomap.groups:
         lmin, cap = _lmin(g, settings), _cap(g, settings)
         lmax = lmin + settings.grow.x + 1
-        if g.sketch_m is not None:
-            lmax = max(lmax, int(math.ceil(g.sketch_m)) + 2)
+        guess = length_guess(g, settings)
+        if guess is not None:
+            lmax = max(lmax, int(math.ceil(guess[0])) + 2)
         out[g.name] = _bounds(lmin, min(lmax, cap), g)
     return out
 
@@ -231,16 +244,20 @@ def regrid_lengths(pmf: np.ndarray, old: LengthBounds, new: LengthBounds) -> np.
     return 0.99 * out + 0.01 * uniform_lengths(new)
 
 
-def _base_lengths(group: LengthGroup, bounds: LengthBounds) -> np.ndarray:
-    if group.sketch_m is not None:
-        return sketch_lengths(bounds, group.sketch_m)
+def _base_lengths(group: LengthGroup, bounds: LengthBounds, settings: LearnSettings) -> np.ndarray:
+    guess = length_guess(group, settings)
+    if guess is not None:
+        return sketch_lengths(bounds, *guess)
     return uniform_lengths(bounds)
 
 
-def initial_params(topomap: TopoMap, bounds: Mapping[str, LengthBounds]) -> ModelParams:
-    """Factory sensor and actuator models; uniform (or sketched) lengths."""
+def initial_params(
+    topomap: TopoMap, bounds: Mapping[str, LengthBounds], settings: LearnSettings | None = None
+) -> ModelParams:
+    """Factory sensor and actuator models; uniform (or guessed) lengths."""
+    settings = settings or LearnSettings()
     return ModelParams(
-        lengths={g.name: _base_lengths(g, bounds[g.name]) for g in topomap.groups},
+        lengths={g.name: _base_lengths(g, bounds[g.name], settings) for g in topomap.groups},
         sensor=factory_sensor_model(),
         actuator=factory_actuator_model(),
     )
@@ -252,7 +269,7 @@ def make_priors(
     """Dirichlet pseudo-counts centred on the factory models and the map's sketches."""
     return Priors(
         lengths={
-            g.name: settings.length_prior * _base_lengths(g, bounds[g.name])
+            g.name: settings.length_prior * _base_lengths(g, bounds[g.name], settings)
             for g in topomap.groups
         },
         sensor=settings.sensor_prior * factory_sensor_model(),
@@ -307,7 +324,7 @@ def learn(
     started = time.perf_counter()
     growing = settings.algorithm == "grow-bw"
     bounds = initial_bounds(topomap, settings) if growing else fixed_bounds(topomap, settings)
-    params = initial_params(topomap, bounds)
+    params = initial_params(topomap, bounds, settings)
     rounds: list[RoundRecord] = []
     for round_no in range(1, settings.grow.max_rounds + 1):
         pomdp = compile_pomdp(topomap, bounds, q=settings.grow.q)

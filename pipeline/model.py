@@ -213,12 +213,13 @@ def uniform_lengths(bounds: LengthBounds) -> np.ndarray:
     return np.full(bounds.n_chains, 1.0 / bounds.n_chains)
 
 
-def sketch_lengths(bounds: LengthBounds, sketch_m: float) -> np.ndarray:
-    """A subjective prior around a person's guess: a discretised normal, sigma 20 % (>= 1 m).
+def sketch_lengths(bounds: LengthBounds, sketch_m: float, spread: float = 0.2) -> np.ndarray:
+    """A subjective prior around a person's guess: a discretised normal with a standard
+    deviation of `spread` times the guess (at least 1 m).
 
     The open-ended chain gets the tail mass of every length >= lmax. Shape (n_chains,).
     """
-    sigma = max(1.0, 0.2 * sketch_m)
+    sigma = max(1.0, spread * sketch_m)
     upto = max(bounds.lmax, int(np.ceil(sketch_m + 6 * sigma))) + 1
     lengths = np.arange(bounds.lmin, upto)
     dens = np.exp(-0.5 * ((lengths - sketch_m) / sigma) ** 2)

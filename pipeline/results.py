@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import pyarrow as pa
 
-from pipeline.grow_bw import LearnResult
+from pipeline.grow_bw import LearnResult, length_guess
 from pipeline.model import Action, LengthBounds, ModelParams, Outcome, Report, Sensor, SensorClass
 from pipeline.tables import make_table
 
@@ -42,6 +42,7 @@ def most_probable_length(pmf: np.ndarray, bounds: LengthBounds, q: float) -> tup
 
 
 def corridors_table(result: LearnResult) -> pa.Table:
+    """One row per corridor; `sketch_m` is the map's guess that informed the prior."""
     topomap, pomdp, params = result.pomdp.topomap, result.pomdp, result.params
     rows: dict[str, list] = {k: [] for k in (
         "corridor", "grp", "learned_length_m", "probability", "min_m", "max_m", "open_ended",
@@ -58,7 +59,8 @@ def corridors_table(result: LearnResult) -> pa.Table:
         rows["min_m"].append(bounds.lmin)
         rows["max_m"].append(bounds.lmax)
         rows["open_ended"].append(bounds.open_ended)
-        rows["sketch_m"].append(corridor.sketch_m)
+        guess = length_guess(group, result.settings)
+        rows["sketch_m"].append(None if guess is None else guess[0])
     return make_table("corridors", rows)
 
 

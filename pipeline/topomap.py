@@ -76,6 +76,8 @@ class Corridor:
     min_m: int | None = None
     max_m: int | None = None
     sketch_m: float | None = None
+    xy_m: float | None = None
+    """Distance between the end nodes' sketch coordinates along the heading, if both have xy."""
 
 
 @dataclass(frozen=True)
@@ -83,7 +85,8 @@ class LengthGroup:
     """Corridors known to be equally long: they share one length distribution.
 
     `min_m`/`max_m` are the intersection of the members' hard bounds (None where no member
-    gives one); `sketch_m` is the mean of the members' guesses.
+    gives one); `sketch_m` is the mean of the members' guesses and `xy_m` the mean of
+    their lengths in the sketch coordinates.
     """
 
     name: str
@@ -91,6 +94,7 @@ class LengthGroup:
     min_m: int | None = None
     max_m: int | None = None
     sketch_m: float | None = None
+    xy_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -318,6 +322,7 @@ def parse_map(data: Any, source: str = "<map>") -> TopoMap:
             min_m=min_m,
             max_m=max_m,
             sketch_m=float(sketch) if sketch is not None else None,
+            xy_m=_xy_length(nodes[spec["from"]], nodes[spec["to"]], heading),
         )
 
     for node in nodes.values():
@@ -386,10 +391,21 @@ def _make_group(
             f"bounds contradict: {low[1]} has min_m {low[0]} but {high[1]} has max_m {high[0]}",
         )
     sketches = [corridors[m].sketch_m for m in members if corridors[m].sketch_m is not None]
+    drawn = [corridors[m].xy_m for m in members if corridors[m].xy_m is not None]
     return LengthGroup(
         name=name,
         corridors=tuple(members),
         min_m=low[0] if low else None,
         max_m=high[0] if high else None,
         sketch_m=sum(sketches) / len(sketches) if sketches else None,  # type: ignore[arg-type]
+        xy_m=sum(drawn) / len(drawn) if drawn else None,  # type: ignore[arg-type]
     )
+
+
+def _xy_length(start: Node, end: Node, heading: Heading) -> float | None:
+    """How long the sketch draws a corridor: its ends' distance along its heading."""
+    if start.xy is None or end.xy is None:
+        return None
+    dx, dy = heading.unit
+    along = (end.xy[0] - start.xy[0]) * dx + (end.xy[1] - start.xy[1]) * dy
+    return along if along > 0 else None

@@ -113,3 +113,21 @@ def test_learns_a_small_building(rng):
         assert len(grow.rounds) > 1 and grow.pomdp.n_states < results["bw"].pomdp.n_states
         assert [r.bounds["ab"].lmax for r in grow.rounds][:3] == [3, 5, 7]
     assert exact["grow-bw"] >= 5 and exact["bw"] >= 5, exact
+
+
+def test_a_sketch_beats_the_drawing_and_the_drawing_can_be_ignored():
+    topomap = parse_map(
+        {
+            "name": "drawn",
+            "nodes": {"A": {"xy": [0, 0]}, "B": {"xy": [12, 0]}, "C": {"xy": [12, 5]}},
+            "corridors": {
+                "ab": {"from": "A", "to": "B", "heading": "E"},
+                "bc": {"from": "B", "to": "C", "heading": "N", "sketch_m": 8},
+            },
+        }
+    )
+    settings = LearnSettings()
+    assert initial_bounds(topomap, settings)["ab"] == LengthBounds(2, 14)
+    assert initial_bounds(topomap, settings)["bc"] == LengthBounds(2, 10)
+    blind = initial_bounds(topomap, LearnSettings(use_xy=False))
+    assert blind["ab"] == LengthBounds(2, 3) and blind["bc"] == LengthBounds(2, 10)

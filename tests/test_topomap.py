@@ -144,3 +144,11 @@ def test_example_and_real_maps_load():
         pytest.skip("../shared/data/real/aces is not here")
     aces = load_map(ACES / "map.yaml")
     assert len(aces.corridors) == 12 and len(aces.groups) == 4
+
+
+def test_sketch_coordinates_give_a_drawn_length(tmp_path):
+    m = load_map(write(tmp_path, GOOD.replace("J1: {}", "J1: {xy: [0, 5]}").replace("J2: {openings: [N]}", "J2: {xy: [7.5, 6], openings: [N]}")))
+    assert m.corridors["c1"].xy_m == 7.5  # along the heading; the sideways 1 m is sketchiness
+    assert m.corridors["c2"].xy_m == 1.0  # J3 [4, 5] lies 1 m south of J2 [7.5, 6]
+    assert m.corridors["c3"].xy_m is None  # J4 has no xy
+    assert m.group_of("c1").xy_m == 7.5

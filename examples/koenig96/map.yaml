@@ -18,23 +18,23 @@
 #   A1 --c1--- B1 --c2-- C1 --c11-- D1 --c15-- E1
 name: koenig96
 nodes:
-  A1: {xy: [0, 0]}
-  B1: {xy: [4, 0]}
-  C1: {xy: [16, 0]}
-  D1: {xy: [21, 0]}
-  E1: {xy: [24, 0]}
-  A2: {xy: [0, 7]}
-  B2: {xy: [4, 7]}
-  C2: {xy: [16, 7]}
-  D2: {xy: [21, 7], openings: [E]}
-  A3: {xy: [0, 10]}
-  B3: {xy: [4, 10]}
-  C3: {xy: [16, 10]}
-  A4: {xy: [0, 18]}
-  B4: {xy: [4, 18]}
-  C4: {xy: [16, 18], openings: [S]}
-  D4: {xy: [21, 18]}
-  E4: {xy: [24, 18]}
+  A1: {}
+  B1: {}
+  C1: {}
+  D1: {}
+  E1: {}
+  A2: {}
+  B2: {}
+  C2: {}
+  D2: {openings: [E]}
+  A3: {}
+  B3: {}
+  C3: {}
+  A4: {}
+  B4: {}
+  C4: {openings: [S]}
+  D4: {}
+  E4: {}
 corridors:
   c1:  {from: A1, to: B1, heading: E}
   c2:  {from: B1, to: C1, heading: E}
