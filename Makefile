@@ -3,18 +3,17 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
-MAP    ?= examples/koenig96/map.yaml
-TRUTH  ?= $(dir $(MAP))truth.csv
 SEED   ?= 1
 ARGS   ?=
 
-.PHONY: setup test learn paper bench clean help
+.PHONY: setup test learn paper matrix bench clean help
 
 help:
 	@echo "make setup                         create .venv with growbw installed"
 	@echo "make learn [LOG=run.mcap MAP=map.yaml OUT=dir]   learn a log (no LOG: simulate the example)"
 	@echo "make test                          run the tests"
 	@echo "make paper                         the paper's Table 1 on the koenig96 example"
+	@echo "make matrix                        every example x sensor x container, simulated and learned"
 
 $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
@@ -29,17 +28,24 @@ test: $(STAMP)
 ifdef LOG
 OUT ?= data/derived/runs/$(notdir $(basename $(patsubst %/,%,$(LOG))))
 learn: $(STAMP)
+	@test -n "$(MAP)" || { echo "make learn LOG=$(LOG) needs MAP=your-map.yaml"; exit 2; }
 	$(BIN)/growbw learn $(LOG) --map $(MAP) --out $(OUT) $(ARGS)
 else
-OUT ?= data/derived/runs/$(notdir $(patsubst %/,%,$(dir $(MAP))))-example
+MAP   ?= examples/hospital/map.yaml
+TRUTH ?= $(dir $(MAP))truth.csv
+EXAMPLE := $(notdir $(patsubst %/,%,$(dir $(MAP))))
+OUT ?= data/derived/runs/$(EXAMPLE)-example
 learn: $(STAMP)
-	$(BIN)/growbw sample --map $(MAP) --truth $(TRUTH) --out $(OUT)/reports.parquet --seed $(SEED)
-	$(BIN)/growbw learn $(OUT)/reports.parquet --map $(MAP) --out $(OUT) $(ARGS)
+	$(BIN)/growbw simulate --map $(MAP) --truth $(TRUTH) --out $(OUT)/$(EXAMPLE).mcap --seed $(SEED) --coverage 2
+	$(BIN)/growbw learn $(OUT)/$(EXAMPLE).mcap --map $(MAP) --out $(OUT) $(ARGS)
 	$(BIN)/growbw evaluate $(OUT) --truth $(TRUTH)
 endif
 
 paper: $(STAMP)
 	$(BIN)/python -m stages.paper $(ARGS)
+
+matrix: $(STAMP)
+	$(BIN)/python -m stages.matrix $(ARGS)
 
 clean:
 	rm -rf $(VENV) .pytest_cache

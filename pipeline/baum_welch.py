@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pipeline.errors import UnexplainedStep
 from pipeline.inference import ModelArrays, _run_forward, model_arrays
 from pipeline.kernels import backward_pass
 from pipeline.model import (
@@ -66,6 +67,8 @@ class SufficientStats:
     actuator: np.ndarray
     log_likelihood: float = 0.0
     steps: int = 0
+    dropped: int = 0
+    """Steps left out because no state could explain them (see `accumulate`)."""
 
     def __add__(self, other: SufficientStats) -> SufficientStats:
         return SufficientStats(
@@ -74,6 +77,7 @@ class SufficientStats:
             self.actuator + other.actuator,
             self.log_likelihood + other.log_likelihood,
             self.steps + other.steps,
+            self.dropped + other.dropped,
         )
 
 
@@ -113,7 +117,30 @@ def accumulate(
     stats: SufficientStats,
     initial: np.ndarray | None = None,
 ) -> SufficientStats:
-    """E-step of one trace: add its expected counts and log-likelihood to `stats`."""
+    """E-step of one trace: add its expected counts and log-likelihood to `stats`.
+
+    A step that no state can explain (the robot did what the map does not allow, e.g.
+    drove into a room) is left out: the trace is learned from up to it and, with the
+    start pose unknown again, after it.
+    """
+    start = 0
+    while start < len(trace):
+        piece = trace if start == 0 else trace.window(start, len(trace))
+        try:
+            stats = stats + _piece_counts(pomdp, arrays, piece, initial)
+            break
+        except UnexplainedStep as err:
+            if err.step > 0:
+                stats = stats + _piece_counts(pomdp, arrays, piece.window(0, err.step), initial)
+            stats.dropped += 1
+            start += err.step + 1
+            initial = None
+    return stats
+
+
+def _piece_counts(
+    pomdp: Pomdp, arrays: ModelArrays, trace: Trace, initial: np.ndarray | None
+) -> SufficientStats:
     start, combo_lik, alpha, scale = _run_forward(arrays, trace, initial)
     xi = np.zeros(len(arrays.dst))
     gamma_combo = np.zeros((len(trace), N_COMBOS))
@@ -141,9 +168,7 @@ def accumulate(
         t.actuator_index, weights=xi, minlength=N_ACTIONS * N_OUTCOMES
     ).reshape(N_ACTIONS, N_OUTCOMES)
     sensor = _sensor_counts(gamma_combo, trace.reports, arrays.combo_classes)
-    return stats + SufficientStats(
-        lengths, sensor, actuator, float(np.log(scale).sum()), len(trace)
-    )
+    return SufficientStats(lengths, sensor, actuator, float(np.log(scale).sum()), len(trace))
 
 
 def _normalise(counts: np.ndarray, fallback: np.ndarray) -> np.ndarray:
@@ -241,6 +266,8 @@ class BaumWelchResult:
     history: tuple[float, ...]
     seconds: float
     steps: int
+    dropped: int
+    """Steps no state could explain under `params`, left out of learning."""
     previous: ModelParams
     """The parameters one EM iteration before `params` (the same when none was run)."""
     stopped: bool = False
@@ -309,6 +336,7 @@ def baum_welch(
         history=tuple(monitor.history),
         seconds=time.perf_counter() - started,
         steps=stats.steps,
+        dropped=stats.dropped,
         previous=previous,
         stopped=stopped,
     )

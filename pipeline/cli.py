@@ -63,7 +63,31 @@ def user_errors(func: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
-ExistingFile = Annotated[Path, typer.Option(exists=True, dir_okay=False, readable=True)]
+TopicOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--topic",
+        help="use this topic instead of finding it by type: odometry=/wheel_odom, range=/scan "
+        "(repeat range= for several sonars), tf_static=/tf_static",
+    ),
+]
+
+
+def parse_topics(values: list[str] | None) -> dict[str, str | list[str]] | None:
+    """`--topic odometry=/odom --topic range=/scan` -> a topic override."""
+    if not values:
+        return None
+    out: dict[str, str | list[str]] = {}
+    for value in values:
+        key, sep, topic = value.partition("=")
+        if not sep or not topic or key not in ("odometry", "range", "tf_static"):
+            raise GrowbwError(f"--topic: {value!r} is not KIND=TOPIC with KIND one of odometry, range, tf_static")
+        if key == "range":
+            out.setdefault("range", [])
+            out["range"].append(topic)  # type: ignore[union-attr]
+        else:
+            out[key] = topic
+    return out
 
 
 @app.command()
@@ -85,8 +109,10 @@ def learn(
     p: Annotated[float, typer.Option("--p", min=0.0, max=1.0, help="GROW-BW P: top mass that triggers growth")] = 0.05,
     q: Annotated[float, typer.Option("--q", min=0.0, max=1.0, help="self-transition probability of open-ended chains")] = 0.5,
     force: Annotated[bool, typer.Option(help="learn again even if the output is up to date")] = False,
+    no_xy: Annotated[bool, typer.Option("--no-xy", help="ignore the map's sketch coordinates as a length guess")] = False,
+    topic: TopicOption = None,
 ) -> None:
-    """Learn the map's lengths and the robot's models; write the tables into OUT."""
+    """Learn the map's lengths and the robot's models from logs or reports; write the tables into OUT."""
     from stages.learn import learn_inputs
 
     if algorithm not in ("grow-bw", "bw"):
@@ -102,12 +128,70 @@ def learn(
         grow=GrowSettings(x=x, y=y, z=z, p=p, q=q),
         seed=seed,
         memory_mb=memory_mb,
+        use_xy=not no_xy,
     )
-    outcome = learn_inputs(inputs, map_path, out, settings, progress=Progress(), force=force)
+    outcome = learn_inputs(
+        inputs, map_path, out, settings, progress=Progress(), force=force, topics=parse_topics(topic)
+    )
     if outcome.result is None:
         typer.echo(f"{out}: up to date (run {outcome.run_id})")
     else:
         typer.echo(outcome.summary())
+
+
+@app.command()
+@user_errors
+def simulate(
+    map_path: Annotated[Path, typer.Option("--map", exists=True, dir_okay=False, help="topological map")],
+    truth: Annotated[Path, typer.Option(exists=True, dir_okay=False, help="true lengths (CSV)")],
+    out: Annotated[Path, typer.Option(help="the log to write (.mcap, .bag, or a ROS 2 bag directory)")],
+    seed: Annotated[int, typer.Option()] = 0,
+    coverage: Annotated[int, typer.Option(min=1, help="traversals of every corridor")] = 1,
+    sensor: Annotated[str, typer.Option(help="laser or sonar")] = "laser",
+    fmt: Annotated[str, typer.Option("--format", help="mcap, ros1, ros2db3 or ros2 (MCAP storage)")] = "mcap",
+) -> None:
+    """Drive the simulated robot through the building and write a real log (true route beside it)."""
+    from stages.simulate import simulate_log
+
+    typer.echo(simulate_log(map_path, truth, out, seed, coverage, sensor, fmt).line())
+
+
+@app.command()
+@user_errors
+def ingest(
+    logs: Annotated[list[Path], typer.Argument(help="logs: .mcap files, ROS 1 .bag files, ROS 2 bag directories")],
+    out: Annotated[Path, typer.Option(help="directory for the Parquet tables")],
+    topic: TopicOption = None,
+) -> None:
+    """Decode logs into Parquet: odometry, range data and sensor mountings, one directory per log."""
+    from stages.ingest import ingest_logs
+
+    results = ingest_logs(logs, out, parse_topics(topic), progress=Progress(), keep_going=True)
+    for r in results:
+        if r.error:
+            typer.echo(r.error, err=True)
+            continue
+        state = "unchanged" if r.skipped else ", ".join(f"{n}: {k} rows" for n, k in r.rows.items())
+        typer.echo(f"{r.path}: {r.log_id} ({state})")
+        for w in r.warnings:
+            typer.echo(f"{r.path}: warning: {w}", err=True)
+    if any(r.error for r in results):
+        raise typer.Exit(code=2)
+
+
+@app.command()
+@user_errors
+def discretise(
+    directory: Annotated[Path, typer.Argument(exists=True, file_okay=False, help="an ingest directory")],
+) -> None:
+    """Turn each ingested log into action and feature reports (reports.parquet), and count them."""
+    from stages.discretise import discretise_directory
+
+    for log in discretise_directory(directory):
+        counts = log.counts()
+        typer.echo(f"{log.reports_path}: {len(log.trace)} steps")
+        for kind, values in counts.items():
+            typer.echo(f"  {kind:<7} " + "  ".join(f"{k} {v}" for k, v in values.items()))
 
 
 @app.command()

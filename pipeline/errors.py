@@ -2,7 +2,15 @@
 
 from __future__ import annotations
 
-__all__ = ["GrowbwError", "MapError", "LogError", "ModelError", "TruthError", "ReportsError"]
+__all__ = [
+    "GrowbwError",
+    "MapError",
+    "LogError",
+    "ModelError",
+    "UnexplainedStep",
+    "TruthError",
+    "ReportsError",
+]
 
 
 class GrowbwError(Exception):
@@ -27,3 +35,11 @@ class ReportsError(GrowbwError):
 
 class ModelError(GrowbwError):
     """The model cannot explain the data or was given inconsistent parameters."""
+
+
+class UnexplainedStep(ModelError):
+    """No state of the model is consistent with a trace up to `step`."""
+
+    def __init__(self, message: str, step: int) -> None:
+        super().__init__(message)
+        self.step = step

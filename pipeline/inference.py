@@ -11,7 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from pipeline.errors import ModelError
+from pipeline.errors import UnexplainedStep
 from pipeline.kernels import backward_pass, forward_pass
 from pipeline.model import N_SENSORS, Action, ModelParams
 from pipeline.pomdp import N_COMBOS, Pomdp
@@ -25,6 +25,7 @@ __all__ = [
     "forward_filter",
     "smooth",
     "log_likelihood",
+    "unexplained_steps",
 ]
 
 
@@ -118,7 +119,7 @@ def _run_forward(
             f"trace {trace.name}: step {failed} ({action}) cannot be explained by the model: "
             "no state is consistent with the reports up to it"
         )
-        raise ModelError(msg)
+        raise UnexplainedStep(msg, int(failed))
     return start, combo_lik, alpha, scale
 
 
@@ -160,3 +161,20 @@ def smooth(
         gamma,
     )
     return Posterior(float(np.log(scale).sum()), alpha, gamma, scale)
+
+
+def unexplained_steps(pomdp: Pomdp, params: ModelParams, trace: Trace) -> tuple[int, int]:
+    """Steps of a trace no state can explain, and the pieces the rest falls into, filtering
+    as Baum-Welch does: after an unexplained step the start pose is unknown again."""
+    arrays = model_arrays(pomdp, params)
+    start, dropped, pieces = 0, 0, 0
+    while start < len(trace):
+        piece = trace if start == 0 else trace.window(start, len(trace))
+        try:
+            _run_forward(arrays, piece, None)
+            return dropped, pieces + 1
+        except UnexplainedStep as err:
+            dropped += 1
+            pieces += err.step > 0
+            start += err.step + 1
+    return dropped, pieces

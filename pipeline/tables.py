@@ -1,7 +1,9 @@
 """Arrow schemas of every table (from `schemas/*.arrow.json`) and atomic Parquet I/O.
 
 A table is written to a temporary file beside its destination and renamed over it, so a
-reader sees the old file or the new one, never half of one.
+reader sees the old file or the new one, never half of one. The same holds for an output
+built as a directory (a ROS 2 bag): build it in `temporary_dir_beside(path)`, then
+`atomic_replace` it over `path`.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ __all__ = [
     "read_table",
     "atomic_write_bytes",
     "atomic_write_text",
+    "temporary_dir_beside",
+    "atomic_replace",
 ]
 
 _TYPES: dict[str, pa.DataType] = {
@@ -37,6 +41,7 @@ _TYPES: dict[str, pa.DataType] = {
     "float32": pa.float32(),
     "float64": pa.float64(),
     "bool": pa.bool_(),
+    "list<float32>": pa.list_(pa.float32()),
 }
 
 
@@ -95,6 +100,33 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 def atomic_write_text(path: Path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def temporary_dir_beside(path: Path) -> Path:
+    """A new empty directory `.<name>.*.tmp` beside `path`, on its file system so that what is
+    built in it can be renamed over `path`; the caller removes it (`shutil.rmtree`)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+
+
+def atomic_replace(built: Path, path: Path, scratch: Path) -> None:
+    """Move `built` (a file or a directory) to `path`, replacing whatever is there.
+
+    A file over a file is one atomic rename. A directory, or a change of kind, moves the old
+    one into `scratch` first (and back if the rename fails), so `path` is briefly absent but
+    never half there. `scratch` is on `path`'s file system (`temporary_dir_beside(path)`),
+    and the caller removes it with the old one inside.
+    """
+    if not path.exists() or (built.is_file() and path.is_file()):
+        os.replace(built, path)
+        return
+    old = scratch / f"old-{path.name}"
+    os.replace(path, old)
+    try:
+        os.replace(built, path)
+    except OSError:
+        os.replace(old, path)
+        raise
 
 
 def write_table(table: pa.Table, path: Path, row_group_size: int | None = None) -> Path:

@@ -48,6 +48,8 @@ class Trace:
     actions: np.ndarray
     reports: np.ndarray
     t_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    usable: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    """Per step, whether a corridor map can explain it, shape (T,); all True by default."""
 
     def __post_init__(self) -> None:
         actions = np.asarray(self.actions, dtype=np.int8)
@@ -58,21 +60,35 @@ class Trace:
         t_ns = np.asarray(self.t_ns, dtype=np.int64)
         if t_ns.size == 0:
             t_ns = np.arange(len(actions), dtype=np.int64)
+        usable = np.asarray(self.usable, dtype=bool)
+        if usable.size == 0:
+            usable = np.ones(len(actions), dtype=bool)
         object.__setattr__(self, "actions", actions)
         object.__setattr__(self, "reports", reports)
         object.__setattr__(self, "t_ns", t_ns)
+        object.__setattr__(self, "usable", usable)
 
     def __len__(self) -> int:
         return len(self.actions)
 
-    def window(self, start: int, stop: int) -> Trace:
+    def window(self, start: int, stop: int, name: str | None = None) -> Trace:
         """Steps [start, stop) as a trace of their own."""
         return Trace(
-            f"{self.name}[{start}:{stop}]",
+            name or f"{self.name}[{start}:{stop}]",
             self.actions[start:stop],
             self.reports[start:stop],
             self.t_ns[start:stop],
+            self.usable[start:stop],
         )
+
+    def usable_pieces(self, min_steps: int = 2) -> list[Trace]:
+        """The runs of usable steps, each a trace of its own (the robot's place is unknown
+        again after a stretch the map cannot explain); runs shorter than `min_steps` go."""
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], self.usable.astype(np.int8), [0]])))
+        pieces = [(a, b) for a, b in zip(edges[::2], edges[1::2]) if b - a >= min_steps]
+        if len(pieces) == 1 and pieces[0] == (0, len(self)):
+            return [self]
+        return [self.window(a, b, f"{self.name}#{k + 1}") for k, (a, b) in enumerate(pieces)]
 
 
 def traces_to_table(traces: Sequence[Trace]) -> pa.Table:
@@ -88,6 +104,7 @@ def traces_to_table(traces: Sequence[Trace]) -> pa.Table:
         cols["action"].extend(action_labels[tr.actions].tolist())
         for k, sensor in enumerate(Sensor):
             cols[sensor.label].extend(labels[tr.reports[:, k]].tolist())
+        cols["usable"].extend(tr.usable.tolist())
     return make_table("reports", cols)
 
 
@@ -108,7 +125,9 @@ def _codes(column: pa.ChunkedArray, codes: dict[str, int], source: str, what: st
 
 def traces_from_table(table: pa.Table, source: str = "<reports>") -> list[Trace]:
     """Split a `reports` table into traces, one per log_id, ordered by step."""
-    missing = [n for n in table_schema("reports").names if n not in table.column_names]
+    missing = [
+        n for n in table_schema("reports").names if n not in table.column_names and n != "usable"
+    ]
     if missing:
         msg = f"{source}: not a reports table: missing column(s) {', '.join(missing)}"
         raise ReportsError(msg)
@@ -120,11 +139,16 @@ def traces_from_table(table: pa.Table, source: str = "<reports>") -> list[Trace]
         [_codes(table[s.label], _REPORT_CODES, source, s.label) for s in Sensor], axis=1
     )
     t_ns = table["t_ns"].to_numpy()
+    usable = (
+        table["usable"].to_numpy(zero_copy_only=False).astype(bool)
+        if "usable" in table.column_names
+        else np.ones(table.num_rows, dtype=bool)
+    )
     log_ids = table["log_id"].to_numpy(zero_copy_only=False)
     traces = []
     for log_id in pc.unique(table["log_id"]).to_pylist():
         rows = np.flatnonzero(log_ids == log_id)
-        traces.append(Trace(str(log_id), actions[rows], reports[rows], t_ns[rows]))
+        traces.append(Trace(str(log_id), actions[rows], reports[rows], t_ns[rows], usable[rows]))
     return traces
 
 

@@ -6,15 +6,18 @@ same inputs, map and settings): a rerun changes nothing.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pipeline.errors import GrowbwError
+from pipeline.errors import ReportsError
 from pipeline.grow_bw import LearnResult, LearnSettings, learn
 from pipeline.hashing import digest_strings, file_digest
+from pipeline.inference import unexplained_steps
+from pipeline.logs import TopicOverride
 from pipeline.results import (
     RunInfo,
     actuator_model_table,
@@ -25,13 +28,17 @@ from pipeline.results import (
     runs_table,
     sensor_model_table,
 )
-from pipeline.tables import write_table
+from pipeline.tables import make_table, table_schema, write_table
 from pipeline.topomap import load_map
 from pipeline.traces import Trace, read_reports
+from stages.discretise import discretise_if_needed
+from stages.ingest import ingest_log
 
 __all__ = ["LEARNED_TABLES", "LearnOutcome", "run_id_for", "learn_reports", "learn_inputs"]
 
-LEARNED_TABLES = ("corridors", "corridor_lengths", "sensor_model", "actuator_model", "rounds", "runs")
+LEARNED_TABLES = (
+    "corridors", "corridor_lengths", "sensor_model", "actuator_model", "rounds", "usage", "runs",
+)
 
 
 @dataclass(frozen=True)
@@ -40,6 +47,7 @@ class LearnOutcome:
     out_dir: Path
     result: LearnResult | None
     """None when the run was already up to date."""
+    usage: pa.Table | None = None
 
     def summary(self) -> str:
         """A table of learned against sketched lengths, and the run's figures."""
@@ -54,6 +62,14 @@ class LearnOutcome:
                 f"{row['corridor']:<12} {row['learned_length_m']:>7} {row['probability']:>5.2f} "
                 f"{sketch:>6}  [{row['min_m']}, {top}]"
             )
+        if self.usage is not None:
+            for u in self.usage.to_pylist():
+                lines.append(
+                    f"log {u['log_id']}: used {u['used_steps']} of {u['steps']} steps "
+                    f"({100 * u['used_fraction']:.0f} %) in {u['pieces']} piece(s); "
+                    f"{u['steps'] - u['usable_steps']} in stretches the map cannot explain, "
+                    f"{u['unexplained_steps']} unexplained by the model"
+                )
         lines.append(
             f"{r.settings.algorithm}: {r.pomdp.n_states} states, {r.pomdp.n_transitions} transitions, "
             f"{len(r.rounds)} Baum-Welch call(s), {r.iterations} EM iterations, "
@@ -83,17 +99,21 @@ def learn_reports(
     settings: LearnSettings,
     progress: Callable[[str], None] | None = None,
     force: bool = False,
-    traces: Sequence[Trace] | None = None,
-    input_digests: Sequence[str] | None = None,
 ) -> LearnOutcome:
-    """Learn from reports tables (or given traces) and write the tables into `out_dir`."""
+    """Learn from reports tables and write the tables into `out_dir`.
+
+    Each log's stretches that the discretiser flagged unusable are left out, so a log
+    becomes one trace per usable stretch; `usage` says how much of each log was used.
+    """
     topomap = load_map(map_path)
-    digests = list(input_digests) if input_digests is not None else [file_digest(p) for p in report_paths]
-    run_id = run_id_for(map_path, digests, settings)
+    run_id = run_id_for(map_path, [file_digest(p) for p in report_paths], settings)
     if not force and _up_to_date(out_dir, run_id):
         return LearnOutcome(run_id, out_dir, None)
-    if traces is None:
-        traces = [t for path in report_paths for t in read_reports(path)]
+    logs = [t for path in report_paths for t in read_reports(path)]
+    pieces = {log.name: log.usable_pieces() for log in logs}
+    traces = [piece for log in logs for piece in pieces[log.name]]
+    if not traces:
+        raise ReportsError(f"{report_paths[0]}: no usable steps to learn from")
     result = learn(topomap, traces, settings, progress=progress)
     info = RunInfo(run_id=run_id, seed=settings.seed, peak_rss_mb=peak_rss_mb())
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -103,12 +123,34 @@ def learn_reports(
         "sensor_model": sensor_model_table(result.params),
         "actuator_model": actuator_model_table(result.params),
         "rounds": rounds_table(result, run_id),
+        "usage": usage_table(result, logs, pieces, run_id),
     }
     for name, table in tables.items():
         write_table(table, out_dir / f"{name}.parquet")
     # runs last: its run_id marks the directory as complete
     write_table(runs_table(result, info), out_dir / "runs.parquet")
-    return LearnOutcome(run_id, out_dir, result)
+    return LearnOutcome(run_id, out_dir, result, tables["usage"])
+
+
+def usage_table(
+    result: LearnResult, logs: Sequence[Trace], pieces: Mapping[str, Sequence[Trace]], run_id: str
+) -> pa.Table:
+    """Per log: its steps, the usable ones, those the final model cannot explain, the rest."""
+    rows: dict[str, list] = {n: [] for n in table_schema("usage").names}
+    for log in logs:
+        usable = sum(len(p) for p in pieces[log.name])
+        unexplained, parts = 0, 0
+        for piece in pieces[log.name]:
+            dropped, n = unexplained_steps(result.pomdp, result.params, piece)
+            unexplained, parts = unexplained + dropped, parts + n
+        used = usable - unexplained
+        for name, value in (
+            ("run_id", run_id), ("log_id", log.name), ("steps", len(log)),
+            ("usable_steps", usable), ("unexplained_steps", unexplained), ("used_steps", used),
+            ("pieces", parts), ("used_fraction", used / len(log) if len(log) else 0.0),
+        ):
+            rows[name].append(value)
+    return make_table("usage", rows)
 
 
 def learn_inputs(
@@ -118,12 +160,16 @@ def learn_inputs(
     settings: LearnSettings,
     progress: Callable[[str], None] | None = None,
     force: bool = False,
+    topics: TopicOverride | None = None,
 ) -> LearnOutcome:
-    """Learn from any mix of inputs; for now reports tables (`.parquet`)."""
+    """Learn from any mix of logs and reports tables: logs are ingested into
+    `out_dir/logs/` and discretised first, each stage skipped when its input is unchanged."""
+    load_map(map_path)  # a bad map fails before any log is read
     reports = []
     for path in inputs:
         if path.is_file() and path.suffix == ".parquet":
             reports.append(path)
-        else:
-            raise GrowbwError(f"{path}: not a reports table (.parquet from growbw discretise)")
+            continue
+        ingested = ingest_log(path, out_dir / "logs", topics, progress)
+        reports.append(discretise_if_needed(ingested.directory, ingested.log_id, progress))
     return learn_reports(reports, map_path, out_dir, settings, progress=progress, force=force)

@@ -162,3 +162,14 @@ def test_monitor_warns_on_a_drop_and_stops_at_tolerance_or_cap():
     for value in (-3.0, -2.0, -1.0):
         capped.report(value)
     assert capped.done and not capped.converged
+
+
+def test_a_step_no_state_explains_is_left_out():
+    # five forward steps into a 4 m dead end at most: step 4 cannot happen; the rest is learned
+    pomdp, params, _, start = dead_end_trace(5)
+    params = ModelParams(params.lengths, params.sensor, EXACT)
+    reports = np.full((6, 3), NO_READING)
+    trace = Trace("room", [Action.FORWARD] * 6, reports)
+    stats = expected_counts(pomdp, params, [trace], start)
+    assert stats.dropped >= 1 and stats.steps == 6 - stats.dropped
+    assert np.isfinite(stats.log_likelihood)

@@ -1,0 +1,621 @@
+"""The sensor interpretation module (paper section 4): odometry and range data -> reports.
+
+Actions. Odometry is integrated along a reference heading, the corridor axis the robot
+drives along: a forward report for every metre of progress along it, a turn report when
+the heading has left it by more than 60 degrees (the new reference is then 90 degrees
+away, so a wide turn or a wobble gives exactly one report, and a turn-around two). At a
+turn the progress is rounded to the nearest metre. The reference follows the building's
+grid: with a laser, the orientation of the walls in each scan (modulo 90 degrees, corridors
+being straight and perpendicular) corrects the odometry's heading drift; without one the
+reference slowly follows the heading while the robot drives straight.
+
+Features. Every range reading is a ray in the frame of the current straight stretch
+("segment": between two turns): position `s` along the axis, offset to the left or right.
+Rays to the side say, at positions along the axis, whether the space just beyond the
+corridor's wall is closed (a wall) or open. Runs of open positions are openings; their
+extent along the axis sizes them (small: a door; medium: a corridor; large: an open
+area). Conservative: an opening needs evidence over some distance (a minimum extent) and
+is reported once, at the step nearest its middle. A side whose wall is seen all along a
+step reports `wall`; without any reading near a step a sensor reports nothing at all
+(NO_READING), so sparse or late scans are no evidence rather than false evidence. The
+front sensor reports `wall` when something is closer ahead than a node's half width.
+
+Stretches a corridor map cannot explain (rooms, open areas, driving off the axes) are
+flagged not `usable`; learning leaves them out.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pipeline.model import Action, Report
+from pipeline.traces import NO_READING
+
+__all__ = [
+    "DiscretiseSettings",
+    "Odometry",
+    "RayBatch",
+    "Motion",
+    "Evidence",
+    "DiscreteReports",
+    "grid_observations",
+    "segment_motion",
+    "accumulate_evidence",
+    "make_reports",
+    "discretise",
+]
+
+QUARTER = math.pi / 2
+
+
+@dataclass(frozen=True)
+class DiscretiseSettings:
+    """Thresholds of the sensor interpretation, in metres and radians."""
+
+    step_m: float = 1.0
+    turn_rad: float = math.radians(60.0)
+    axis_tolerance_rad: float = math.radians(25.0)
+    """Scans taken further off the corridor axis (mid-turn) are not used."""
+    drift_gain_per_m: float = 0.05
+    """Without a grid estimate: how fast the reference follows the heading, per metre."""
+    grid_min_resultant: float = 0.35
+    grid_gain: float = 0.5
+    side_min_rad: float = math.radians(20.0)
+    open_margin_m: float = 0.6
+    """A side is open where rays pass this far beyond the corridor's wall."""
+    default_wall_m: float = 1.0
+    reach_m: float = 4.0
+    bin_m: float = 0.1
+    min_opening_m: float = 0.4
+    small_max_m: float = 1.4
+    medium_max_m: float = 3.2
+    attach_m: float = 0.75
+    """An opening is reported at a forward step at most this far from its middle."""
+    wall_fraction: float = 0.8
+    front_cone_rad: float = math.radians(15.0)
+    front_halfwidth_m: float = 0.35
+    front_wall_m: float = 1.6
+    front_match_m: float = 0.7
+    open_area_m: float = 3.0
+    """Steps with nothing closed within this distance on either side are in an open area."""
+    open_area_steps: int = 3
+    off_axis_steps: int = 2
+
+
+@dataclass(frozen=True)
+class Odometry:
+    """Odometry samples, time-ordered. Shapes (N,); yaw unwrapped."""
+
+    t_ns: np.ndarray
+    x_m: np.ndarray
+    y_m: np.ndarray
+    yaw_rad: np.ndarray
+
+    @classmethod
+    def from_arrays(cls, t_ns, x_m, y_m, yaw_rad) -> Odometry:
+        t = np.asarray(t_ns, dtype=np.int64)
+        order = np.argsort(t, kind="stable")
+        return cls(
+            t[order],
+            np.asarray(x_m, dtype=float)[order],
+            np.asarray(y_m, dtype=float)[order],
+            np.unwrap(np.asarray(yaw_rad, dtype=float)[order]),
+        )
+
+    def __len__(self) -> int:
+        return len(self.t_ns)
+
+
+@dataclass(frozen=True)
+class RayBatch:
+    """Range readings as rays from a sensor on the robot. Shapes (R,).
+
+    origin: the sensor's position in the robot frame (x forward, y left); angle_rad: the
+    ray's direction in the robot frame; range_m: NaN where there was no return; scan: rays
+    of one scan (or one sonar reading) share an id, ordered by time.
+    """
+
+    t_ns: np.ndarray
+    origin_x_m: np.ndarray
+    origin_y_m: np.ndarray
+    angle_rad: np.ndarray
+    range_m: np.ndarray
+    max_range_m: np.ndarray
+    scan: np.ndarray
+    laser: bool = True
+
+    def __len__(self) -> int:
+        return len(self.t_ns)
+
+
+@dataclass(frozen=True)
+class Motion:
+    """Steps and the segment frame of every odometry sample.
+
+    steps: action, time, segment and progress `s` (m along the segment's axis) per step,
+    shapes (K,). Per sample (N,): segment, s, reference heading, off-axis flag.
+    """
+
+    step_t_ns: np.ndarray
+    step_action: np.ndarray
+    step_segment: np.ndarray
+    step_s_m: np.ndarray
+    step_off_axis: np.ndarray
+    sample_segment: np.ndarray
+    sample_s_m: np.ndarray
+    sample_ref_rad: np.ndarray
+    n_segments: int
+
+    @property
+    def n_steps(self) -> int:
+        return len(self.step_t_ns)
+
+
+def _rays_relative(odometry: Odometry, motion: Motion, rays: RayBatch) -> dict[str, np.ndarray]:
+    """Each ray in the segment frame at its time: segment, s of the robot, the ray's angle
+    to the axis (phi), its origin (along, lateral), and whether the robot was on-axis."""
+    i = np.clip(np.searchsorted(odometry.t_ns, rays.t_ns, side="right") - 1, 0, len(odometry) - 1)
+    j = np.minimum(i + 1, len(odometry) - 1)
+    span = (odometry.t_ns[j] - odometry.t_ns[i]).astype(float)
+    w = np.where(span > 0, (rays.t_ns - odometry.t_ns[i]) / np.where(span > 0, span, 1.0), 0.0)
+    w = np.clip(w, 0.0, 1.0)
+    x = odometry.x_m[i] + w * (odometry.x_m[j] - odometry.x_m[i])
+    y = odometry.y_m[i] + w * (odometry.y_m[j] - odometry.y_m[i])
+    yaw = odometry.yaw_rad[i] + w * (odometry.yaw_rad[j] - odometry.yaw_rad[i])
+    ref = motion.sample_ref_rad[i]
+    seg = motion.sample_segment[i]
+    ux, uy = np.cos(ref), np.sin(ref)
+    s = motion.sample_s_m[i] + (x - odometry.x_m[i]) * ux + (y - odometry.y_m[i]) * uy
+    dev = yaw - ref
+    cy, sy = np.cos(dev), np.sin(dev)
+    o_al = rays.origin_x_m * cy - rays.origin_y_m * sy
+    o_lat = rays.origin_x_m * sy + rays.origin_y_m * cy
+    phi = np.angle(np.exp(1j * (rays.angle_rad + dev)))
+    return {
+        "segment": seg,
+        "s": s,
+        "phi": phi,
+        "o_al": o_al,
+        "o_lat": o_lat,
+        "dev": dev,
+    }
+
+
+def grid_observations(rays: RayBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Orientation of the walls in each laser scan, modulo 90 degrees.
+
+    Returns per scan (time, alpha, resultant): alpha in (-45, 45] degrees is the angle of
+    the dominant wall direction in the robot frame (the robot's heading is -alpha off the
+    building's grid); the resultant in [0, 1] says how clearly walls line up.
+    """
+    if not rays.laser or len(rays) == 0:
+        empty = np.zeros(0)
+        return empty.astype(np.int64), empty, empty
+    hit = np.isfinite(rays.range_m)
+    px = rays.origin_x_m + rays.range_m * np.cos(rays.angle_rad)
+    py = rays.origin_y_m + rays.range_m * np.sin(rays.angle_rad)
+    same = (rays.scan[1:] == rays.scan[:-1]) & hit[1:] & hit[:-1]
+    dx, dy = px[1:] - px[:-1], py[1:] - py[:-1]
+    length = np.hypot(dx, dy)
+    ok = same & (length > 0.02) & (length < 0.4) & (rays.range_m[1:] < 10.0)
+    ok &= np.nan_to_num(length) > 0
+    beta = np.arctan2(dy, dx)
+    z = np.where(ok, length * np.exp(4j * beta), 0)
+    scans, first = np.unique(rays.scan, return_index=True)
+    index = np.searchsorted(scans, rays.scan[1:])
+    zsum = np.zeros(len(scans), dtype=complex)
+    wsum = np.zeros(len(scans))
+    np.add.at(zsum, index, z)
+    np.add.at(wsum, index, np.where(ok, length, 0.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        resultant = np.where(wsum > 0, np.abs(zsum) / wsum, 0.0)
+    alpha = np.angle(zsum) / 4.0
+    return rays.t_ns[first], alpha, resultant
+
+
+@dataclass
+class _GridTrack:
+    """The building grid's orientation in the odometry frame, filtered over scans."""
+
+    t_ns: np.ndarray
+    g_rad: np.ndarray
+
+
+def _grid_track(
+    odometry: Odometry, obs: tuple[np.ndarray, np.ndarray, np.ndarray], settings: DiscretiseSettings
+) -> _GridTrack | None:
+    t, alpha, resultant = obs
+    keep = resultant >= settings.grid_min_resultant
+    if keep.sum() < 3:
+        return None
+    t, alpha, resultant = t[keep], alpha[keep], resultant[keep]
+    yaw = np.interp(t, odometry.t_ns, odometry.yaw_rad)
+    g = yaw + alpha
+    z = np.exp(4j * g[0])
+    out = np.empty(len(t))
+    for k in range(len(t)):  # circular low-pass of the 90-degree-periodic orientation
+        z = (1 - settings.grid_gain * resultant[k]) * z + settings.grid_gain * resultant[k] * np.exp(4j * g[k])
+        out[k] = np.angle(z) / 4.0
+    return _GridTrack(t, out)
+
+
+def segment_motion(
+    odometry: Odometry, grid: _GridTrack | None, settings: DiscretiseSettings
+) -> Motion:
+    """Integrate odometry into forward and turn steps along a drift-corrected reference."""
+    n = len(odometry)
+    sample_segment = np.zeros(n, dtype=np.int64)
+    sample_s = np.zeros(n)
+    sample_ref = np.zeros(n)
+    steps: list[tuple[int, int, int, float, bool]] = []
+    if n == 0:
+        return _motion(steps, sample_segment, sample_s, sample_ref, 0)
+    yaw = odometry.yaw_rad
+    ref = yaw[0]
+    if grid is not None:
+        g0 = np.interp(odometry.t_ns[0], grid.t_ns, grid.g_rad)
+        ref = _snap(ref, g0)
+    grid_at = (
+        np.interp(odometry.t_ns, grid.t_ns, grid.g_rad) if grid is not None else None
+    )
+    have_grid = (
+        (odometry.t_ns >= grid.t_ns[0] - 5_000_000_000) if grid is not None else np.zeros(n, bool)
+    )
+    segment, s, acc = 0, 0.0, 0.0
+    off_axis_m = 0.0
+    for k in range(n):
+        if k > 0:
+            dx = odometry.x_m[k] - odometry.x_m[k - 1]
+            dy = odometry.y_m[k] - odometry.y_m[k - 1]
+            ds = dx * math.cos(ref) + dy * math.sin(ref)
+            s += ds
+            acc += ds
+            dist = math.hypot(dx, dy)
+            dev = yaw[k] - ref
+            if abs(dev) > settings.axis_tolerance_rad:
+                off_axis_m += dist
+            while acc >= settings.step_m:
+                acc -= settings.step_m
+                steps.append((k, Action.FORWARD, segment, s - acc, off_axis_m > 0.5 * settings.step_m))
+                off_axis_m = 0.0
+            while abs(dev) > settings.turn_rad:
+                if acc >= 0.5 * settings.step_m:
+                    steps.append((k, Action.FORWARD, segment, s - acc + settings.step_m, False))
+                turn = Action.TURN_LEFT if dev > 0 else Action.TURN_RIGHT
+                ref += QUARTER if dev > 0 else -QUARTER
+                segment += 1
+                s, acc = 0.0, 0.0
+                steps.append((k, turn, segment, 0.0, False))
+                dev = yaw[k] - ref
+            if abs(dev) < settings.axis_tolerance_rad:
+                if grid_at is not None and have_grid[k]:
+                    ref = _snap(ref, grid_at[k])
+                elif dist > 0:
+                    ref += settings.drift_gain_per_m * dist * dev
+        sample_segment[k] = segment
+        sample_s[k] = s
+        sample_ref[k] = ref
+    if acc >= 0.5 * settings.step_m:  # the log ends mid-metre: round as at a turn
+        steps.append((n - 1, Action.FORWARD, segment, s - acc + settings.step_m, False))
+    return _motion(steps, sample_segment, sample_s, sample_ref, segment + 1, odometry)
+
+
+def _snap(ref: float, g: float) -> float:
+    """The grid direction (g + k * 90 degrees) nearest the reference heading."""
+    return g + QUARTER * round((ref - g) / QUARTER)
+
+
+def _motion(steps, sample_segment, sample_s, sample_ref, n_segments, odometry=None) -> Motion:
+    k = np.array([st[0] for st in steps], dtype=np.int64)
+    t = odometry.t_ns[k] if odometry is not None and len(k) else np.zeros(0, dtype=np.int64)
+    return Motion(
+        step_t_ns=t,
+        step_action=np.array([st[1] for st in steps], dtype=np.int8),
+        step_segment=np.array([st[2] for st in steps], dtype=np.int64),
+        step_s_m=np.array([st[3] for st in steps], dtype=float),
+        step_off_axis=np.array([st[4] for st in steps], dtype=bool),
+        sample_segment=sample_segment,
+        sample_s_m=sample_s,
+        sample_ref_rad=sample_ref,
+        n_segments=n_segments,
+    )
+
+
+@dataclass
+class Evidence:
+    """Open and closed evidence per segment, side (0 left, 1 right) and 0.1 m bin of s,
+    the corridor's wall distance per segment and side, and each scan's clearance ahead."""
+
+    settings: DiscretiseSettings
+    s_lo: np.ndarray
+    n_bins: np.ndarray
+    offset: np.ndarray
+    open_count: np.ndarray
+    closed_count: np.ndarray
+    wall_m: np.ndarray
+    front_segment: list[np.ndarray] = field(default_factory=list)
+    front_s: list[np.ndarray] = field(default_factory=list)
+    front_clearance: list[np.ndarray] = field(default_factory=list)
+
+    @classmethod
+    def for_motion(cls, motion: Motion, settings: DiscretiseSettings) -> Evidence:
+        lo = np.full(motion.n_segments, 0.0)
+        hi = np.full(motion.n_segments, 0.0)
+        np.minimum.at(lo, motion.sample_segment, motion.sample_s_m)
+        np.maximum.at(hi, motion.sample_segment, motion.sample_s_m)
+        lo -= settings.reach_m + 1.0
+        hi += settings.reach_m + 1.0
+        n_bins = np.ceil((hi - lo) / settings.bin_m).astype(np.int64) + 1
+        offset = np.concatenate([[0], np.cumsum(n_bins)[:-1]]) if len(n_bins) else np.zeros(0, np.int64)
+        total = int(n_bins.sum())
+        return cls(
+            settings=settings,
+            s_lo=lo,
+            n_bins=n_bins,
+            offset=offset,
+            open_count=np.zeros((2, total)),
+            closed_count=np.zeros((2, total)),
+            wall_m=np.full((motion.n_segments, 2), settings.default_wall_m),
+        )
+
+    def bin_index(self, segment: np.ndarray, s: np.ndarray) -> np.ndarray:
+        b = np.floor((s - self.s_lo[segment]) / self.settings.bin_m).astype(np.int64)
+        b = np.clip(b, 0, self.n_bins[segment] - 1)
+        return self.offset[segment] + b
+
+
+def _side_of(phi: np.ndarray, settings: DiscretiseSettings) -> np.ndarray:
+    """0 for rays to the left, 1 to the right, -1 for rays ahead or behind."""
+    a = np.abs(phi)
+    side = np.where(phi > 0, 0, 1)
+    sideways = (a >= settings.side_min_rad) & (a <= math.pi - settings.side_min_rad)
+    return np.where(sideways, side, -1)
+
+
+def wall_distances(
+    odometry: Odometry, motion: Motion, batches: Iterable[RayBatch], settings: DiscretiseSettings
+) -> np.ndarray:
+    """The corridor's wall distance per segment and side: the median lateral distance of
+    rays hitting near-perpendicular within 1.5 m along. Shape (segments, 2)."""
+    edges = np.arange(0.0, 4.0 + 1e-9, 0.05)
+    hist = np.zeros((max(motion.n_segments, 1), 2, len(edges) - 1))
+    for rays in batches:
+        if len(rays) == 0:
+            continue
+        rel = _rays_relative(odometry, motion, rays)
+        on_axis = np.abs(rel["dev"]) <= settings.axis_tolerance_rad
+        hit = np.isfinite(rays.range_m)
+        al = rel["o_al"] + np.nan_to_num(rays.range_m) * np.cos(rel["phi"])
+        lat = rel["o_lat"] + np.nan_to_num(rays.range_m) * np.sin(rel["phi"])
+        perpendicular = np.abs(np.abs(rel["phi"]) - QUARTER) < math.radians(30)
+        use = on_axis & hit & perpendicular & (np.abs(al) < 1.5) & (np.abs(lat) < edges[-1])
+        side = np.where(lat > 0, 0, 1)
+        b = np.clip(np.searchsorted(edges, np.abs(lat), side="right") - 1, 0, len(edges) - 2)
+        np.add.at(hist, (rel["segment"][use], side[use], b[use]), 1.0)
+    counts = hist.sum(axis=-1)
+    cdf = np.cumsum(hist, axis=-1)
+    median_bin = np.argmax(cdf >= 0.5 * counts[..., None], axis=-1)
+    wall = edges[median_bin] + 0.025
+    return np.where(counts >= 3, wall, settings.default_wall_m)[: motion.n_segments]
+
+
+def accumulate_evidence(
+    odometry: Odometry, motion: Motion, rays: RayBatch, evidence: Evidence
+) -> None:
+    """Add one batch of rays to the open/closed bins and the front clearances."""
+    st = evidence.settings
+    if len(rays) == 0:
+        return
+    rel = _rays_relative(odometry, motion, rays)
+    seg, s_r, phi = rel["segment"], rel["s"], rel["phi"]
+    on_axis = np.abs(rel["dev"]) <= st.axis_tolerance_rad
+    hit = np.isfinite(rays.range_m)
+    r = np.where(hit, rays.range_m, rays.max_range_m)
+    cos_p, sin_p = np.cos(phi), np.sin(phi)
+    al_end = rel["o_al"] + r * cos_p
+    lat_end = rel["o_lat"] + r * sin_p
+
+    side = _side_of(phi, st)
+    sideways = (side >= 0) & on_axis
+    sign = np.where(side == 0, 1.0, -1.0)
+    depth = evidence.wall_m[seg, np.maximum(side, 0)] + st.open_margin_m
+    lat_abs = sign * lat_end
+    closed = sideways & hit & (lat_abs < depth - 0.05) & (lat_abs > 0.05) & (np.abs(al_end) <= st.reach_m)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_cross = (depth - sign * rel["o_lat"]) / np.abs(sin_p)
+    al_cross = rel["o_al"] + t_cross * cos_p
+    opened = (
+        sideways
+        & (t_cross > 0)
+        & (t_cross <= r)
+        & (~hit | (lat_abs > depth + 0.3))
+        & (np.abs(al_cross) <= st.reach_m)
+    )
+    s_side = np.where(closed, s_r + al_end, s_r + al_cross)
+    for mask, counts in ((closed, evidence.closed_count), (opened, evidence.open_count)):
+        idx = evidence.bin_index(seg[mask], s_side[mask])
+        np.add.at(counts, (side[mask], idx), 1.0)
+
+    # front: per scan, the nearest obstacle ahead within the robot's width
+    ahead = on_axis & (np.abs(phi) <= st.front_cone_rad)
+    blocked = ahead & hit & (np.abs(lat_end) <= st.front_halfwidth_m)
+    scans, first, inverse = np.unique(rays.scan, return_index=True, return_inverse=True)
+    clearance = np.full(len(scans), np.inf)
+    np.minimum.at(clearance, inverse[blocked], al_end[blocked])
+    looked = np.zeros(len(scans), dtype=bool)
+    looked[inverse[ahead]] = True
+    evidence.front_segment.append(seg[first][looked])
+    evidence.front_s.append(s_r[first][looked])
+    evidence.front_clearance.append(clearance[looked])
+
+
+@dataclass(frozen=True)
+class DiscreteReports:
+    """The discretised trace of one log. Shapes (K,) and (K, 3)."""
+
+    t_ns: np.ndarray
+    actions: np.ndarray
+    reports: np.ndarray
+    usable: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t_ns)
+
+
+def _openings(open_c: np.ndarray, closed_c: np.ndarray, bin_m: float, min_m: float) -> list[tuple[float, float]]:
+    """(start, stop) bin positions of runs of open bins, gaps of unobserved bins allowed."""
+    is_open = open_c > closed_c
+    is_closed = (closed_c >= open_c) & (closed_c > 0)
+    runs: list[tuple[int, int]] = []
+    start = None
+    last_open = None
+    for b in range(len(open_c)):
+        if is_open[b]:
+            if start is None:
+                start = b
+            last_open = b
+        elif is_closed[b] and start is not None:
+            runs.append((start, last_open + 1))
+            start = None
+        elif start is not None and b - last_open > 3:
+            runs.append((start, last_open + 1))
+            start = None
+    if start is not None:
+        runs.append((start, last_open + 1))
+    return [(a * bin_m, b * bin_m) for a, b in runs if (b - a) * bin_m >= min_m]
+
+
+def _size(extent_m: float, settings: DiscretiseSettings) -> int:
+    if extent_m <= settings.small_max_m:
+        return Report.SMALL
+    if extent_m <= settings.medium_max_m:
+        return Report.MEDIUM
+    return Report.LARGE
+
+
+def make_reports(motion: Motion, evidence: Evidence) -> DiscreteReports:
+    """Assemble each step's front, left and right reports, and its usability."""
+    st = evidence.settings
+    k = motion.n_steps
+    reports = np.full((k, 3), NO_READING, dtype=np.int8)
+    # sides: a turn step starts its segment at s = 0, where the robot stands at the node
+    for side in (0, 1):
+        col = 1 + side
+        for seg in range(motion.n_segments):
+            lo, n = evidence.offset[seg], evidence.n_bins[seg]
+            oc = evidence.open_count[side, lo : lo + n]
+            cc = evidence.closed_count[side, lo : lo + n]
+            in_seg = np.flatnonzero(motion.step_segment == seg)
+            if len(in_seg) == 0:
+                continue
+            s_steps = motion.step_s_m[in_seg]
+            s0 = evidence.s_lo[seg]
+            for i, s in zip(in_seg, s_steps):
+                a = int(np.floor((s - 0.5 * st.step_m - s0) / st.bin_m))
+                b = int(np.ceil((s + 0.5 * st.step_m - s0) / st.bin_m))
+                o, c = oc[max(a, 0) : max(b, 0)], cc[max(a, 0) : max(b, 0)]
+                observed = (o + c) > 0
+                if observed.mean() < 0.3 if len(observed) else True:
+                    continue
+                closed_share = (c[observed] > o[observed]).mean()
+                reports[i, col] = Report.WALL if closed_share >= st.wall_fraction else Report.NOTHING
+            best: dict[int, float] = {}
+            for start, stop in _openings(oc, cc, st.bin_m, st.min_opening_m):
+                centre = s0 + 0.5 * (start + stop)
+                extent = stop - start
+                nearest = int(np.argmin(np.abs(s_steps - centre)))
+                if abs(s_steps[nearest] - centre) > st.attach_m:
+                    continue
+                i = int(in_seg[nearest])
+                if extent > best.get(i, 0.0):
+                    best[i] = extent
+                    reports[i, col] = _size(extent, st)
+    # front
+    if evidence.front_segment:
+        fseg = np.concatenate(evidence.front_segment)
+        fs = np.concatenate(evidence.front_s)
+        fc = np.concatenate(evidence.front_clearance)
+        order = np.lexsort((fs, fseg))
+        fseg, fs, fc = fseg[order], fs[order], fc[order]
+        for i in range(k):
+            seg, s = motion.step_segment[i], motion.step_s_m[i]
+            lo, hi = np.searchsorted(fseg, seg), np.searchsorted(fseg, seg, side="right")
+            if lo == hi:
+                continue
+            d = np.abs(fs[lo:hi] - s)
+            j = int(np.argmin(d))
+            if d[j] > st.front_match_m:
+                continue
+            ahead = fc[lo + j] - (s - fs[lo + j])
+            reports[i, 0] = Report.WALL if ahead < st.front_wall_m else Report.NOTHING
+    usable = _usable(motion, evidence, reports)
+    return DiscreteReports(motion.step_t_ns, motion.step_action, reports, usable)
+
+
+def _usable(motion: Motion, evidence: Evidence, reports: np.ndarray) -> np.ndarray:
+    """Steps a corridor map can explain: not in open areas, not driving off the axes."""
+    st = evidence.settings
+    k = motion.n_steps
+    open_area = np.zeros(k, dtype=bool)
+    for i in range(k):
+        if motion.step_action[i] != Action.FORWARD:
+            continue
+        seg, s = motion.step_segment[i], motion.step_s_m[i]
+        lo, n = evidence.offset[seg], evidence.n_bins[seg]
+        a = max(int((s - 1.0 - evidence.s_lo[seg]) / st.bin_m), 0)
+        b = min(int((s + 1.0 - evidence.s_lo[seg]) / st.bin_m), n)
+        closed_any = evidence.closed_count[:, lo + a : lo + b].sum(axis=1) > 0
+        open_any = evidence.open_count[:, lo + a : lo + b].sum(axis=1) > 0
+        far_walls = evidence.wall_m[seg] >= st.open_area_m
+        open_area[i] = bool(((~closed_any & open_any) | far_walls).all())
+    bad = _runs_at_least(open_area, st.open_area_steps) | _runs_at_least(
+        motion.step_off_axis, st.off_axis_steps
+    )
+    return ~bad
+
+
+def _runs_at_least(flags: np.ndarray, length: int) -> np.ndarray:
+    """Mark runs of True at least `length` long."""
+    out = np.zeros_like(flags)
+    start = None
+    for i, f in enumerate(list(flags) + [False]):
+        if f and start is None:
+            start = i
+        elif not f and start is not None:
+            if i - start >= length:
+                out[start:i] = True
+            start = None
+    return out
+
+
+def discretise(
+    odometry: Odometry,
+    ray_batches: Iterable[RayBatch] | callable,
+    settings: DiscretiseSettings | None = None,
+) -> DiscreteReports:
+    """Odometry plus range data -> reports. `ray_batches` is called (or iterated) three
+    times: grid orientation, wall distances, open/closed evidence; pass a callable that
+    returns a fresh iterator to stream from disk."""
+    settings = settings or DiscretiseSettings()
+
+    def batches() -> Iterator[RayBatch]:
+        return iter(ray_batches()) if callable(ray_batches) else iter(ray_batches)
+
+    obs = [grid_observations(b) for b in batches()]
+    grid = None
+    if obs:
+        t = np.concatenate([o[0] for o in obs])
+        grid = _grid_track(
+            odometry, (t, np.concatenate([o[1] for o in obs]), np.concatenate([o[2] for o in obs])), settings
+        ) if len(t) else None
+    motion = segment_motion(odometry, grid, settings)
+    evidence = Evidence.for_motion(motion, settings)
+    if motion.n_segments:
+        evidence.wall_m = wall_distances(odometry, motion, batches(), settings)
+        for rays in batches():
+            accumulate_evidence(odometry, motion, rays, evidence)
+    return make_reports(motion, evidence)

@@ -1,0 +1,204 @@
+"""Stage `simulate`: map + truth -> a real robot log, and the true route beside it.
+
+The log holds what a robot would record (odometry, laser scans or sonar ranges, the sensor
+mounts on /tf_static); the true route never goes into it but into a Parquet file next to
+it, `<log stem>.route.parquet`, one row per odometry sample, for scoring localisation.
+The same seed gives the same messages in every container format.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+
+from pipeline.errors import GrowbwError
+from pipeline.logwriter import FORMATS, LogWriter
+from pipeline.simulator import (
+    SENSORS,
+    Event,
+    OdometryEvent,
+    RangeEvent,
+    ScanEvent,
+    SimChunk,
+    SimulationSettings,
+    TransformsEvent,
+    TruePoses,
+    prepare,
+    run,
+    simulation_events,
+)
+from pipeline.tables import table_schema, write_table
+from pipeline.topomap import Heading, load_map
+from pipeline.truth import load_truth
+from pipeline.world import CORRIDOR, World, build_world
+
+__all__ = ["ROUTE_SCHEMA", "SimulationSummary", "route_path_for", "write_events", "route_table", "simulate_log"]
+
+ROUTE_SCHEMA = table_schema("route")
+
+
+@dataclass(frozen=True)
+class SimulationSummary:
+    """What a simulated run did; `steps` counts control steps of the true motion."""
+
+    log_path: Path
+    route_path: Path
+    fmt: str
+    sensor: str
+    duration_s: float
+    distance_m: float
+    steps: int
+    corridors_traversed: int
+    route: tuple[str, ...]
+    messages: Mapping[str, int]
+    seconds: float
+
+    def line(self) -> str:
+        """One line for the terminal."""
+        total = sum(self.messages.values())
+        return (
+            f"{self.log_path}: {self.duration_s:.0f} s simulated, {self.distance_m:.0f} m driven, "
+            f"{self.corridors_traversed} corridor traversals, {total} messages "
+            f"({self.seconds:.1f} s); true route in {self.route_path}"
+        )
+
+
+def route_path_for(log_path: Path) -> Path:
+    """Where the true route of a log goes: `<log stem>.route.parquet` beside it."""
+    return log_path.with_name(f"{log_path.stem}.route.parquet")
+
+
+def write_events(writer: LogWriter, events: Iterable[Event], settings: SimulationSettings) -> Counter[str]:
+    """Feed simulation events to a log writer; returns the number of messages per topic."""
+    laser, ring = settings.laser, settings.sonar
+    counts: Counter[str] = Counter()
+    for event in events:
+        if isinstance(event, OdometryEvent):
+            writer.odometry(event.t_ns, event.x_m, event.y_m, event.yaw_rad, event.vx_mps, event.wz_radps)
+            counts["/odom"] += 1
+        elif isinstance(event, ScanEvent):
+            writer.laser_scan(
+                event.t_ns,
+                event.ranges_m,
+                laser.angle_min_rad,
+                laser.angle_increment_rad,
+                laser.range_min_m,
+                laser.range_max_m,
+                topic=laser.topic,
+                frame_id=laser.mount.frame_id,
+            )
+            counts[laser.topic] += 1
+        elif isinstance(event, RangeEvent):
+            topic = ring.topic(event.sonar)
+            writer.sonar_range(
+                event.t_ns,
+                event.range_m,
+                topic,
+                ring.mounts[event.sonar].frame_id,
+                ring.range_min_m,
+                ring.range_max_m,
+                ring.field_of_view_rad,
+            )
+            counts[topic] += 1
+        elif isinstance(event, TransformsEvent):
+            writer.static_transforms(event.t_ns, event.transforms)
+            counts["/tf_static"] += 1
+    return counts
+
+
+def route_table(world: World, truth: Iterable[TruePoses]) -> pa.Table:
+    """The true route as a table (`ROUTE_SCHEMA`), from the truth of every chunk."""
+    parts = list(truth)
+    cat = {name: np.concatenate([getattr(p, name) for p in parts]) for name in TruePoses.__dataclass_fields__}
+    kind = cat["kind"]
+    names = np.array([*world.node_names, *world.corridor_names, ""], dtype=object)
+    offset = np.where(kind == CORRIDOR, len(world.node_names), 0)
+    place = names[np.where(kind < 0, len(names) - 1, cat["index"] + offset)]
+    kind_names = np.array(["outside", "node", "corridor"], dtype=object)[kind + 1]
+    headings = np.array([h.name for h in Heading], dtype=object)[cat["heading"]]
+    position = cat["position_m"]
+    columns = [
+        pa.array(cat["t_ns"], pa.int64()),
+        pa.array(cat["x_m"], pa.float64()),
+        pa.array(cat["y_m"], pa.float64()),
+        pa.array(cat["yaw_rad"], pa.float64()),
+        pa.array(kind_names, pa.string()),
+        pa.array(place, pa.string(), mask=kind < 0),
+        pa.array(position, pa.float64(), mask=kind != CORRIDOR),
+        pa.array(headings, pa.string()),
+    ]
+    return pa.Table.from_arrays(columns, schema=ROUTE_SCHEMA)
+
+
+class _Totals:
+    """Keeps the truth of every chunk and the size of the run while chunks pass by."""
+
+    def __init__(self) -> None:
+        self.truth: list[TruePoses] = []
+        self.steps = 0
+        self.stop_ns = 0
+        self.distance_m = 0.0
+
+    def tap(self, chunks: Iterable[SimChunk]) -> Iterator[SimChunk]:
+        for chunk in chunks:
+            traj = chunk.trajectory
+            self.truth.append(chunk.truth)
+            self.steps += len(traj)
+            self.stop_ns = traj.stop_ns
+            self.distance_m = float(traj.s_m[-1] + traj.v_mps[-1] * traj.dt_ns * 1e-9)
+            yield chunk
+
+
+def _check_options(coverage: int, sensor: str, fmt: str) -> None:
+    if sensor not in SENSORS:
+        raise GrowbwError(f"--sensor: {sensor!r} is not one of {', '.join(SENSORS)}")
+    if fmt not in FORMATS:
+        raise GrowbwError(f"--format: {fmt!r} is not one of {', '.join(FORMATS)}")
+    if coverage < 1:
+        raise GrowbwError(f"--coverage: {coverage} must be at least 1")
+
+
+def simulate_log(
+    map_path: Path | str,
+    truth_path: Path | str,
+    out_path: Path | str,
+    seed: int,
+    coverage: int = 1,
+    sensor: str = "laser",
+    fmt: str = "mcap",
+) -> SimulationSummary:
+    """Simulate the robot driving every corridor `coverage` times from a random start;
+    write the log at `out_path` in container `fmt` and the true route beside it."""
+    started = time.perf_counter()
+    _check_options(coverage, sensor, fmt)
+    map_path, truth_path, out_path = Path(map_path), Path(truth_path), Path(out_path)
+    topomap = load_map(map_path)
+    truth = load_truth(truth_path, topomap)
+    world_rng, plan_rng, run_rng = np.random.default_rng(seed).spawn(3)
+    world = build_world(topomap, truth, world_rng, source=str(truth_path))
+    settings = SimulationSettings(coverage=coverage, sensor=sensor)
+    sim = prepare(world, plan_rng, settings)
+    totals = _Totals()
+    with LogWriter(out_path, fmt) as writer:
+        chunks = totals.tap(run(sim, run_rng, settings))
+        counts = write_events(writer, simulation_events(chunks, settings), settings)
+    route_path = write_table(route_table(world, totals.truth), route_path_for(out_path))
+    return SimulationSummary(
+        log_path=out_path,
+        route_path=route_path,
+        fmt=fmt,
+        sensor=sensor,
+        duration_s=(totals.stop_ns - settings.start_time_ns) * 1e-9,
+        distance_m=totals.distance_m,
+        steps=totals.steps,
+        corridors_traversed=len(sim.route) - 1 + (sim.start.corridor is not None),
+        route=sim.route,
+        messages=dict(counts),
+        seconds=time.perf_counter() - started,
+    )

@@ -1,0 +1,154 @@
+"""The sensor interpretation module on hand-built motion and a hand-built corridor."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pipeline.discretise import DiscretiseSettings, Odometry, RayBatch, discretise
+from pipeline.model import Action, Report
+from pipeline.traces import NO_READING
+
+F, L, R = Action.FORWARD, Action.TURN_LEFT, Action.TURN_RIGHT
+
+
+def drive(legs, rate_hz=20.0, speed=0.5, turn_rate=math.radians(45)):
+    """Odometry for a list of legs: ('go', metres), ('turn', degrees), ('arc', degrees, radius)."""
+    x = y = yaw = 0.0
+    t = 0.0
+    out = [(t, x, y, yaw)]
+    dt = 1.0 / rate_hz
+    for leg in legs:
+        if leg[0] == "go":
+            n = int(round(abs(leg[1]) / (speed * dt)))
+            for _ in range(n):
+                x += math.copysign(speed * dt, leg[1]) * math.cos(yaw)
+                y += math.copysign(speed * dt, leg[1]) * math.sin(yaw)
+                t += dt
+                out.append((t, x, y, yaw))
+        elif leg[0] == "turn":
+            n = int(round(abs(math.radians(leg[1])) / (turn_rate * dt)))
+            for _ in range(n):
+                yaw += math.copysign(turn_rate * dt, leg[1])
+                t += dt
+                out.append((t, x, y, yaw))
+        elif leg[0] == "arc":
+            angle, radius = math.radians(leg[1]), leg[2]
+            n = int(round(abs(angle) * radius / (speed * dt)))
+            for _ in range(n):
+                yaw += angle / n
+                x += speed * dt * math.cos(yaw)
+                y += speed * dt * math.sin(yaw)
+                t += dt
+                out.append((t, x, y, yaw))
+        elif leg[0] == "wait":
+            for _ in range(int(leg[1] * rate_hz)):
+                t += dt
+                out.append((t, x, y, yaw))
+    a = np.array(out)
+    return Odometry.from_arrays((a[:, 0] * 1e9).astype(np.int64), a[:, 1], a[:, 2], a[:, 3])
+
+
+def no_rays() -> list[RayBatch]:
+    return []
+
+
+def actions_of(odometry, rays=None):
+    return list(discretise(odometry, rays if rays is not None else no_rays()).actions)
+
+
+def test_a_forward_report_per_metre():
+    assert actions_of(drive([("go", 5.2)])) == [F] * 5
+
+
+def test_progress_is_rounded_at_a_turn():
+    assert actions_of(drive([("go", 4.6), ("turn", 90)])) == [F] * 5 + [L]
+    assert actions_of(drive([("go", 4.4), ("turn", -90)])) == [F] * 4 + [R]
+
+
+def test_wobble_and_wide_turns_give_exactly_one_report():
+    wobbly = drive([("go", 2), ("turn", 40), ("go", 0.5), ("turn", -70), ("go", 0.5), ("turn", 30), ("go", 2)])
+    assert L not in actions_of(wobbly) and R not in actions_of(wobbly)
+    arc = actions_of(drive([("go", 3), ("arc", 90, 1.5), ("go", 3)]))
+    assert arc.count(L) == 1 and R not in arc
+
+
+def test_a_turn_around_is_two_turns():
+    a = actions_of(drive([("go", 3), ("turn", 180), ("go", 3)]))
+    assert a == [F] * 3 + [L, L] + [F] * 3
+
+
+def test_heading_drift_is_followed_without_the_grid():
+    # 1 degree of heading drift per metre over 80 m never adds up to a turn
+    legs = [step for _ in range(80) for step in (("go", 1.0), ("turn", 1.0))]
+    assert actions_of(drive(legs, turn_rate=math.radians(20))).count(L) == 0
+
+
+# -- features: a corridor along +x, walls at y = +-1 --------------------------------------
+
+WALLS = [
+    ((-1, 1), (4, 1)), ((6, 1), (12, 1)),           # left wall, a side corridor at x in [4, 6]
+    ((4, 1), (4, 6)), ((6, 1), (6, 6)),             # the side corridor's walls
+    ((-1, -1), (8.5, -1)), ((9.5, -1), (12, -1)),   # right wall, a door at x in [8.5, 9.5]
+    ((8.5, -1), (8.5, -4)), ((9.5, -1), (9.5, -4)), ((8.5, -4), (9.5, -4)),  # the room behind
+    ((12, -1), (12, 1)),                            # the end wall
+    ((-1, -1), (-1, 1)),
+]
+
+
+def cast(px, py, angles, max_range=8.0):
+    """Distance from (px, py) along each angle to the nearest wall (NaN: none in range)."""
+    d = np.full(len(angles), np.inf)
+    dx, dy = np.cos(angles), np.sin(angles)
+    for (ax, ay), (bx, by) in WALLS:
+        ex, ey = bx - ax, by - ay
+        den = dx * ey - dy * ex
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = ((ax - px) * ey - (ay - py) * ex) / den
+            u = ((ax - px) * dy - (ay - py) * dx) / den
+        hit = (np.abs(den) > 1e-12) & (t > 1e-9) & (u >= 0) & (u <= 1)
+        d = np.where(hit & (t < d), t, d)
+    return np.where(d <= max_range, d, np.nan)
+
+
+def laser(odometry, every=2, beams=181):
+    angles = np.linspace(-math.pi / 2, math.pi / 2, beams)
+    t, ox, oy, ang, rng, scan = [], [], [], [], [], []
+    for k in range(0, len(odometry), every):
+        x, y, yaw = odometry.x_m[k], odometry.y_m[k], odometry.yaw_rad[k]
+        r = cast(x, y, yaw + angles)
+        t.append(np.full(beams, odometry.t_ns[k]))
+        ang.append(angles)
+        rng.append(r)
+        scan.append(np.full(beams, k))
+    n = sum(len(a) for a in ang)
+    return [RayBatch(np.concatenate(t), np.zeros(n), np.zeros(n), np.concatenate(ang), np.concatenate(rng), np.full(n, 8.0), np.concatenate(scan))]
+
+
+def test_openings_walls_and_the_end_of_the_corridor():
+    odometry = drive([("go", 11.0), ("wait", 1.0), ("turn", 90), ("wait", 1.0)])
+    out = discretise(odometry, laser(odometry))
+    assert list(out.actions) == [F] * 11 + [L]
+    left, right, front = out.reports[:, 1], out.reports[:, 2], out.reports[:, 0]
+    assert left[4] == Report.MEDIUM  # step 5 ends at x = 5, the side corridor's middle
+    assert right[8] in (Report.SMALL,)  # step 9 ends at x = 9, the door's middle
+    opened = {i for i in range(11) if left[i] in (Report.SMALL, Report.MEDIUM, Report.LARGE)}
+    assert opened == {4}
+    assert {i for i in range(11) if right[i] >= Report.SMALL} == {8}
+    assert (left[[1, 2, 7, 8]] == Report.WALL).all() and (right[[1, 2, 5, 6]] == Report.WALL).all()
+    assert front[10] == Report.WALL and (front[:8] == Report.NOTHING).all()
+    assert out.usable.all()
+
+
+def test_without_scans_there_is_no_reading():
+    odometry = drive([("go", 4.0)])
+    out = discretise(odometry, [])
+    assert (out.reports == NO_READING).all()
+
+
+def test_a_sparse_laser_still_sees_the_side_corridor():
+    odometry = drive([("go", 11.0)])
+    out = discretise(odometry, laser(odometry, every=40))  # one scan per metre, like ACES
+    assert out.reports[4, 1] == Report.MEDIUM
