@@ -93,7 +93,7 @@ def parse_topics(values: list[str] | None) -> dict[str, str | list[str]] | None:
 @app.command()
 @user_errors
 def learn(
-    inputs: Annotated[list[Path], typer.Argument(help="reports tables (.parquet) or logs", exists=True)],
+    inputs: Annotated[list[Path], typer.Argument(help="logs (.mcap, .bag, ROS 2 bag directories) or reports tables (.parquet)")],
     map_path: Annotated[Path, typer.Option("--map", exists=True, dir_okay=False, help="topological map (YAML)")],
     out: Annotated[Path, typer.Option("--out", help="directory for the learned tables")],
     algorithm: Annotated[str, typer.Option(help="grow-bw or bw")] = "grow-bw",
@@ -133,6 +133,8 @@ def learn(
     outcome = learn_inputs(
         inputs, map_path, out, settings, progress=Progress(), force=force, topics=parse_topics(topic)
     )
+    for warning in outcome.warnings:
+        typer.echo(warning, err=True)
     if outcome.result is None:
         typer.echo(f"{out}: up to date (run {outcome.run_id})")
     else:

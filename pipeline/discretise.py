@@ -5,9 +5,9 @@ drives along: a forward report for every metre of progress along it, a turn repo
 the heading has left it by more than 60 degrees (the new reference is then 90 degrees
 away, so a wide turn or a wobble gives exactly one report, and a turn-around two). At a
 turn the progress is rounded to the nearest metre. The reference follows the building's
-grid: with a laser, the orientation of the walls in each scan (modulo 90 degrees, corridors
-being straight and perpendicular) corrects the odometry's heading drift; without one the
-reference slowly follows the heading while the robot drives straight.
+grid, corridors being straight and perpendicular: with a laser, the orientation of the
+walls in each scan (modulo 90 degrees) corrects the odometry's heading drift; without one,
+the headings of straight driving over the last and next 30 m do.
 
 Features. Every range reading is a ray in the frame of the current straight stretch
 ("segment": between two turns): position `s` along the axis, offset to the left or right.
@@ -18,7 +18,9 @@ area). Conservative: an opening needs evidence over some distance (a minimum ext
 is reported once, at the step nearest its middle. A side whose wall is seen all along a
 step reports `wall`; without any reading near a step a sensor reports nothing at all
 (NO_READING), so sparse or late scans are no evidence rather than false evidence. The
-front sensor reports `wall` when something is closer ahead than a node's half width.
+front sensor looks across the robot's way at a node's half width ahead: `wall` when it is
+closed in front, an opening sized by its width when a gap in a wall is in front (a door
+at the end of a corridor), nothing when the way is open.
 
 Stretches a corridor map cannot explain (rooms, open areas, driving off the axes) are
 flagged not `usable`; learning leaves them out.
@@ -64,6 +66,9 @@ class DiscretiseSettings:
     """Without a grid estimate: how fast the reference follows the heading, per metre."""
     grid_min_resultant: float = 0.35
     grid_gain: float = 0.5
+    grid_window_m: float = 30.0
+    """Travel over which the odometry's headings estimate the grid (without a laser)."""
+    grid_straight_rad_per_m: float = 0.15
     side_min_rad: float = math.radians(20.0)
     open_margin_m: float = 0.6
     """A side is open where rays pass this far beyond the corridor's wall."""
@@ -76,7 +81,6 @@ class DiscretiseSettings:
     attach_m: float = 0.75
     """An opening is reported at a forward step at most this far from its middle."""
     wall_fraction: float = 0.8
-    front_cone_rad: float = math.radians(15.0)
     front_halfwidth_m: float = 0.35
     front_wall_m: float = 1.6
     front_match_m: float = 0.7
@@ -243,6 +247,28 @@ def _grid_track(
     return _GridTrack(t, out)
 
 
+def odometry_grid(odometry: Odometry, settings: DiscretiseSettings) -> _GridTrack | None:
+    """The grid's orientation from the odometry alone: robots drive along corridors, so the
+    headings of straight driving, weighted by distance and folded modulo 90 degrees, peak
+    at the grid. A window of travel around each sample follows the heading drift."""
+    if len(odometry) < 2:
+        return None
+    step = np.hypot(np.diff(odometry.x_m), np.diff(odometry.y_m))
+    turn = np.abs(np.diff(odometry.yaw_rad))
+    straight = turn <= settings.grid_straight_rad_per_m * np.maximum(step, 1e-9)
+    heading = 0.5 * (odometry.yaw_rad[1:] + odometry.yaw_rad[:-1])
+    z = np.where(straight, step, 0.0) * np.exp(4j * heading)
+    if np.abs(z).sum() == 0:
+        return None
+    travelled = np.concatenate([[0.0], np.cumsum(step)])
+    cz = np.concatenate([[0], np.cumsum(z)])
+    lo = np.searchsorted(travelled, travelled - settings.grid_window_m)
+    hi = np.searchsorted(travelled, travelled + settings.grid_window_m, side="right")
+    hi = np.minimum(hi, len(z))
+    window = cz[hi] - cz[np.minimum(lo, hi)]
+    return _GridTrack(odometry.t_ns, np.angle(window) / 4.0)
+
+
 def segment_motion(
     odometry: Odometry, grid: _GridTrack | None, settings: DiscretiseSettings
 ) -> Motion:
@@ -339,7 +365,7 @@ class Evidence:
     wall_m: np.ndarray
     front_segment: list[np.ndarray] = field(default_factory=list)
     front_s: list[np.ndarray] = field(default_factory=list)
-    front_clearance: list[np.ndarray] = field(default_factory=list)
+    front_code: list[np.ndarray] = field(default_factory=list)
 
     @classmethod
     def for_motion(cls, motion: Motion, settings: DiscretiseSettings) -> Evidence:
@@ -440,17 +466,66 @@ def accumulate_evidence(
         idx = evidence.bin_index(seg[mask], s_side[mask])
         np.add.at(counts, (side[mask], idx), 1.0)
 
-    # front: per scan, the nearest obstacle ahead within the robot's width
-    ahead = on_axis & (np.abs(phi) <= st.front_cone_rad)
-    blocked = ahead & hit & (np.abs(lat_end) <= st.front_halfwidth_m)
+    # front: per scan, what is across the robot's way at the depth of a node's half width
     scans, first, inverse = np.unique(rays.scan, return_index=True, return_inverse=True)
-    clearance = np.full(len(scans), np.inf)
-    np.minimum.at(clearance, inverse[blocked], al_end[blocked])
-    looked = np.zeros(len(scans), dtype=bool)
-    looked[inverse[ahead]] = True
-    evidence.front_segment.append(seg[first][looked])
-    evidence.front_s.append(s_r[first][looked])
-    evidence.front_clearance.append(clearance[looked])
+    walls = evidence.wall_m[seg[first]]
+    codes = front_features(phi, rel["o_al"], rel["o_lat"], r, hit, inverse, walls, st)
+    keep = on_axis[first] & (codes != NO_READING)
+    evidence.front_segment.append(seg[first][keep])
+    evidence.front_s.append(s_r[first][keep])
+    evidence.front_code.append(codes[keep])
+
+
+def front_features(
+    phi: np.ndarray,
+    o_al: np.ndarray,
+    o_lat: np.ndarray,
+    r: np.ndarray,
+    hit: np.ndarray,
+    scan: np.ndarray,
+    walls_m: np.ndarray,
+    st: DiscretiseSettings,
+) -> np.ndarray:
+    """The front sensor's report per scan, shape (n_scans,).
+
+    Rays ahead (within 60 degrees) say, across the robot's way at depth `front_wall_m`,
+    where it is closed (a hit nearer than that) and where open (a ray passing it). Closed
+    in front of the robot: `wall`; open in front but closed on both sides of the gap, and
+    inside the corridor's own walls (`walls_m`: left and right, shape (n_scans, 2)): an
+    opening in a wall ahead (a door), sized by the gap's width; open ahead: nothing.
+    """
+    n_scans = len(walls_m)
+    depth, half, width = st.front_wall_m, 2.0, st.bin_m
+    n_bins = int(round(2 * half / width))
+    cos_p, sin_p = np.cos(phi), np.sin(phi)
+    ahead = np.abs(phi) < math.radians(60)
+    al_end = o_al + r * cos_p
+    lat_end = o_lat + r * sin_p
+    closed = ahead & hit & (al_end > 0.05) & (al_end <= depth + 0.1) & (np.abs(lat_end) < half)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_depth = (depth - o_al) / cos_p
+    lat_cross = o_lat + t_depth * sin_p
+    opened = ahead & (t_depth > 0) & (t_depth <= r) & (~hit | (r > t_depth + 0.3)) & (np.abs(lat_cross) < half)
+    grid = np.zeros((2, n_scans, n_bins))
+    for k, (mask, lat) in enumerate(((closed, lat_end), (opened, lat_cross))):
+        b = np.clip(((lat[mask] + half) / width).astype(np.int64), 0, n_bins - 1)
+        np.add.at(grid[k], (scan[mask], b), 1.0)
+    is_closed = (grid[0] > grid[1]) & (grid[0] > 0)
+    is_open = grid[1] > grid[0]
+    centre = slice(int((half - st.front_halfwidth_m) / width), int((half + st.front_halfwidth_m) / width) + 1)
+    out = np.full(n_scans, NO_READING, dtype=np.int8)
+    seen = (grid.sum(axis=0)[:, centre] > 0).any(axis=1)
+    shut = is_closed[:, centre].sum(axis=1) > is_open[:, centre].sum(axis=1)
+    out[seen] = Report.NOTHING
+    out[seen & shut] = Report.WALL
+    mid = n_bins // 2
+    inside = np.maximum(walls_m - 0.15, 0.0) / width  # bins to the corridor's walls
+    for k in np.flatnonzero(seen & ~shut & is_open[:, mid]):
+        left = np.flatnonzero(is_closed[k, mid:])
+        right = np.flatnonzero(is_closed[k, :mid][::-1])
+        if len(left) and len(right) and left[0] < inside[k, 0] and right[0] < inside[k, 1]:
+            out[k] = _size((left[0] + right[0]) * width, st)
+    return out
 
 
 @dataclass(frozen=True)
@@ -538,7 +613,7 @@ def make_reports(motion: Motion, evidence: Evidence) -> DiscreteReports:
     if evidence.front_segment:
         fseg = np.concatenate(evidence.front_segment)
         fs = np.concatenate(evidence.front_s)
-        fc = np.concatenate(evidence.front_clearance)
+        fc = np.concatenate(evidence.front_code)
         order = np.lexsort((fs, fseg))
         fseg, fs, fc = fseg[order], fs[order], fc[order]
         for i in range(k):
@@ -548,10 +623,8 @@ def make_reports(motion: Motion, evidence: Evidence) -> DiscreteReports:
                 continue
             d = np.abs(fs[lo:hi] - s)
             j = int(np.argmin(d))
-            if d[j] > st.front_match_m:
-                continue
-            ahead = fc[lo + j] - (s - fs[lo + j])
-            reports[i, 0] = Report.WALL if ahead < st.front_wall_m else Report.NOTHING
+            if d[j] <= st.front_match_m:
+                reports[i, 0] = fc[lo + j]
     usable = _usable(motion, evidence, reports)
     return DiscreteReports(motion.step_t_ns, motion.step_action, reports, usable)
 
@@ -612,6 +685,8 @@ def discretise(
         grid = _grid_track(
             odometry, (t, np.concatenate([o[1] for o in obs]), np.concatenate([o[2] for o in obs])), settings
         ) if len(t) else None
+    if grid is None:
+        grid = odometry_grid(odometry, settings)
     motion = segment_motion(odometry, grid, settings)
     evidence = Evidence.for_motion(motion, settings)
     if motion.n_segments:

@@ -7,7 +7,7 @@ same inputs, map and settings): a rerun changes nothing.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import pyarrow as pa
@@ -48,6 +48,8 @@ class LearnOutcome:
     result: LearnResult | None
     """None when the run was already up to date."""
     usage: pa.Table | None = None
+    warnings: tuple[str, ...] = ()
+    """What was odd about the inputs (e.g. a log cut by a power cut), one line each."""
 
     def summary(self) -> str:
         """A table of learned against sketched lengths, and the run's figures."""
@@ -165,11 +167,13 @@ def learn_inputs(
     """Learn from any mix of logs and reports tables: logs are ingested into
     `out_dir/logs/` and discretised first, each stage skipped when its input is unchanged."""
     load_map(map_path)  # a bad map fails before any log is read
-    reports = []
+    reports, warnings = [], []
     for path in inputs:
         if path.is_file() and path.suffix == ".parquet":
             reports.append(path)
             continue
         ingested = ingest_log(path, out_dir / "logs", topics, progress)
+        warnings += [f"{path}: warning: {w}" for w in ingested.warnings]
         reports.append(discretise_if_needed(ingested.directory, ingested.log_id, progress))
-    return learn_reports(reports, map_path, out_dir, settings, progress=progress, force=force)
+    outcome = learn_reports(reports, map_path, out_dir, settings, progress=progress, force=force)
+    return replace(outcome, warnings=tuple(warnings))

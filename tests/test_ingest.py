@@ -14,7 +14,7 @@ from pipeline.logwriter import CONTAINER_OF_FORMAT, FORMATS, LogWriter
 from pipeline.tables import read_table
 from stages.ingest import MANIFEST, ingest_log, ingest_logs
 from tests.conftest import ACES
-from tests.test_logs import NAMES, SONARS, cut, write_recording
+from tests.logfactory import NAMES, SONARS, cut, write_recording
 
 
 @pytest.fixture(scope="module")
