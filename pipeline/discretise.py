@@ -70,12 +70,12 @@ class DiscretiseSettings:
     """Travel over which the odometry's headings estimate the grid (without a laser)."""
     grid_straight_rad_per_m: float = 0.15
     side_min_rad: float = math.radians(20.0)
-    open_margin_m: float = 0.6
+    open_margin_m: float = 0.4
     """A side is open where rays pass this far beyond the corridor's wall."""
     default_wall_m: float = 1.0
     reach_m: float = 4.0
     bin_m: float = 0.1
-    min_opening_m: float = 0.4
+    min_opening_m: float = 0.3
     small_max_m: float = 1.4
     medium_max_m: float = 3.2
     attach_m: float = 0.75
@@ -458,7 +458,7 @@ def accumulate_evidence(
         sideways
         & (t_cross > 0)
         & (t_cross <= r)
-        & (~hit | (lat_abs > depth + 0.3))
+        & (~hit | (lat_abs > depth + 0.05))
         & (np.abs(al_cross) <= st.reach_m)
     )
     s_side = np.where(closed, s_r + al_end, s_r + al_cross)

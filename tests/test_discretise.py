@@ -98,11 +98,11 @@ WALLS = [
 ]
 
 
-def cast(px, py, angles, max_range=8.0):
+def cast(px, py, angles, walls, max_range=8.0):
     """Distance from (px, py) along each angle to the nearest wall (NaN: none in range)."""
     d = np.full(len(angles), np.inf)
     dx, dy = np.cos(angles), np.sin(angles)
-    for (ax, ay), (bx, by) in WALLS:
+    for (ax, ay), (bx, by) in walls:
         ex, ey = bx - ax, by - ay
         den = dx * ey - dy * ex
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -113,12 +113,12 @@ def cast(px, py, angles, max_range=8.0):
     return np.where(d <= max_range, d, np.nan)
 
 
-def laser(odometry, every=2, beams=181):
+def laser(odometry, every=2, beams=181, walls=WALLS):
     angles = np.linspace(-math.pi / 2, math.pi / 2, beams)
     t, ox, oy, ang, rng, scan = [], [], [], [], [], []
     for k in range(0, len(odometry), every):
         x, y, yaw = odometry.x_m[k], odometry.y_m[k], odometry.yaw_rad[k]
-        r = cast(x, y, yaw + angles)
+        r = cast(x, y, yaw + angles, walls)
         t.append(np.full(beams, odometry.t_ns[k]))
         ang.append(angles)
         rng.append(r)
@@ -152,3 +152,15 @@ def test_a_sparse_laser_still_sees_the_side_corridor():
     odometry = drive([("go", 11.0)])
     out = discretise(odometry, laser(odometry, every=40))  # one scan per metre, like ACES
     assert out.reports[4, 1] == Report.MEDIUM
+
+
+def test_a_stretch_in_an_open_area_is_not_usable():
+    """A corridor that opens into a hall 12 m wide: the steps in the hall are left out."""
+    hall = [
+        ((-1, 1), (6, 1)), ((-1, -1), (6, -1)), ((-1, -1), (-1, 1)),  # corridor x in [-1, 6]
+        ((6, 1), (6, 6)), ((6, -1), (6, -6)), ((6, 6), (20, 6)), ((6, -6), (20, -6)), ((20, -6), (20, 6)),
+    ]
+    odometry = drive([("go", 16.0)])
+    out = discretise(odometry, laser(odometry, walls=hall))
+    assert out.usable[:5].all()  # the corridor
+    assert not out.usable[9:14].any()  # deep in the hall

@@ -1,0 +1,46 @@
+"""Stage `learn` on reports tables: stretches the map cannot explain are left out."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from pipeline.grow_bw import LearnSettings
+from pipeline.sampling import sample_traces
+from pipeline.tables import write_table
+from pipeline.traces import Trace, traces_to_table
+from stages.learn import learn_reports
+from tests.conftest import EXAMPLES
+
+
+def with_room_visit(trace: Trace, at: int, rng: np.random.Generator, steps: int = 25) -> Trace:
+    """The robot leaves the map for a while: random actions, open space on every side."""
+    actions = rng.integers(0, 3, steps)
+    reports = np.tile([0, 4, 4], (steps, 1))
+    usable = np.r_[np.ones(at, bool), np.zeros(steps, bool), np.ones(len(trace) - at, bool)]
+    return Trace(
+        trace.name,
+        np.r_[trace.actions[:at], actions, trace.actions[at:]],
+        np.r_[trace.reports[:at], reports, trace.reports[at:]],
+        usable=usable,
+    )
+
+
+def learned_lengths(out):
+    return {r["corridor"]: r["learned_length_m"] for r in pq.read_table(out / "corridors.parquet").to_pylist()}
+
+
+def test_a_room_visit_is_left_out_and_reported(tmp_path, koenig96, koenig96_truth, rng):
+    traces = [s.trace for s in sample_traces(koenig96, koenig96_truth, rng, coverage=2)]
+    clean, visited = tmp_path / "clean.parquet", tmp_path / "visited.parquet"
+    write_table(traces_to_table(traces), clean)
+    write_table(traces_to_table([with_room_visit(traces[0], 40, rng), traces[1]]), visited)
+    settings = LearnSettings()
+    a = learn_reports([clean], EXAMPLES / "koenig96" / "map.yaml", tmp_path / "a", settings)
+    b = learn_reports([visited], EXAMPLES / "koenig96" / "map.yaml", tmp_path / "b", settings)
+    assert learned_lengths(tmp_path / "b") == learned_lengths(tmp_path / "a")
+    usage = {u["log_id"]: u for u in b.usage.to_pylist()}
+    first = usage[traces[0].name]
+    assert first["steps"] == len(traces[0]) + 25 and first["usable_steps"] == len(traces[0])
+    assert first["pieces"] == 2
+    assert "in stretches the map cannot explain" in b.summary()
