@@ -174,5 +174,6 @@ def discretise_directory(
     manifest = ingest_dir / "logs.parquet"
     if not manifest.exists():
         raise LogError(f"{ingest_dir}: not an ingest directory (no logs.parquet; run growbw ingest)")
-    ids = log_ids or pq.read_table(manifest, columns=["log_id"])["log_id"].to_pylist()
+    listed = pq.read_table(manifest, columns=["log_id"])["log_id"].to_pylist()
+    ids = log_ids or list(dict.fromkeys(listed))  # one recording in two containers: once
     return [discretise_log(ingest_dir / log_id, log_id, settings) for log_id in ids]
