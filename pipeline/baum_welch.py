@@ -1,7 +1,7 @@
 """The extended Baum-Welch algorithm (paper section 4).
 
-EM in three named steps, after hmmlearn: `initial_stats` (zero expected counts),
-`accumulate` (the E-step of one trace adds its expected counts), `m_step` (new parameters
+EM in named steps, after hmmlearn: `expected_counts` (the E-step over all traces, in
+`pipeline.estep`, pooled by tied parameter with `pool_counts`), `m_step` (new parameters
 from the counts). Extended as the paper describes:
 
 - tied parameters: the counts of every transition are pooled by the parameter it uses, so
@@ -25,9 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.errors import UnexplainedStep
-from pipeline.inference import ModelArrays, _run_forward, model_arrays
-from pipeline.kernels import backward_pass
+from pipeline.estep import Counts, EStepPlan, e_step
+from pipeline.inference import model_arrays
 from pipeline.model import (
     N_ACTIONS,
     N_CLASSES,
@@ -37,15 +36,15 @@ from pipeline.model import (
     ModelParams,
     Priors,
 )
-from pipeline.pomdp import N_COMBOS, Pomdp
-from pipeline.traces import NO_READING, Trace
+from pipeline.pomdp import Pomdp
+from pipeline.traces import Trace
 
 __all__ = [
     "SufficientStats",
     "ConvergenceMonitor",
     "BaumWelchResult",
-    "initial_stats",
-    "accumulate",
+    "pool_counts",
+    "expected_counts",
     "m_step",
     "log_prior",
     "baum_welch",
@@ -68,7 +67,7 @@ class SufficientStats:
     log_likelihood: float = 0.0
     steps: int = 0
     dropped: int = 0
-    """Steps left out because no state could explain them (see `accumulate`)."""
+    """Steps left out because no state could explain them (see `expected_counts`)."""
 
     def __add__(self, other: SufficientStats) -> SufficientStats:
         return SufficientStats(
@@ -81,94 +80,19 @@ class SufficientStats:
         )
 
 
-def initial_stats(pomdp: Pomdp) -> SufficientStats:
-    """Zero counts shaped for `pomdp`."""
-    return SufficientStats(
-        lengths=np.zeros(pomdp.n_length_params),
-        sensor=np.zeros((N_SENSORS, N_CLASSES, N_REPORTS)),
-        actuator=np.zeros((N_ACTIONS, N_OUTCOMES)),
-    )
-
-
-def _sensor_counts(
-    gamma_combo: np.ndarray, reports: np.ndarray, classes: np.ndarray
-) -> np.ndarray:
-    """Pool per-step class-triple posteriors into (sensor, class, report) counts.
-
-    gamma_combo: shape (T, N_COMBOS); reports: shape (T, 3); classes: shape (N_COMBOS, 3).
-    """
-    counts = np.zeros((N_SENSORS, N_CLASSES, N_REPORTS))
-    for k in range(N_SENSORS):
-        seen = reports[:, k] != NO_READING
-        # mass per (step, class) first, then into the step's report
-        per_class = np.zeros((int(seen.sum()), N_CLASSES))
-        for c in range(N_CLASSES):
-            per_class[:, c] = gamma_combo[seen][:, classes[:, k] == c].sum(axis=1)
-        r = reports[seen, k].astype(np.int64)
-        for c in range(N_CLASSES):
-            counts[k, c] += np.bincount(r, weights=per_class[:, c], minlength=N_REPORTS)
-    return counts
-
-
-def accumulate(
-    pomdp: Pomdp,
-    arrays: ModelArrays,
-    trace: Trace,
-    stats: SufficientStats,
-    initial: np.ndarray | None = None,
-) -> SufficientStats:
-    """E-step of one trace: add its expected counts and log-likelihood to `stats`.
-
-    A step that no state can explain (the robot did what the map does not allow, e.g.
-    drove into a room) is left out: the trace is learned from up to it and, with the
-    start pose unknown again, after it.
-    """
-    start = 0
-    while start < len(trace):
-        piece = trace if start == 0 else trace.window(start, len(trace))
-        try:
-            stats = stats + _piece_counts(pomdp, arrays, piece, initial)
-            break
-        except UnexplainedStep as err:
-            if err.step > 0:
-                stats = stats + _piece_counts(pomdp, arrays, piece.window(0, err.step), initial)
-            stats.dropped += 1
-            start += err.step + 1
-            initial = None
-    return stats
-
-
-def _piece_counts(
-    pomdp: Pomdp, arrays: ModelArrays, trace: Trace, initial: np.ndarray | None
-) -> SufficientStats:
-    start, combo_lik, alpha, scale = _run_forward(arrays, trace, initial)
-    xi = np.zeros(len(arrays.dst))
-    gamma_combo = np.zeros((len(trace), N_COMBOS))
-    backward_pass(
-        arrays.row_ptr,
-        arrays.dst,
-        arrays.values,
-        arrays.n_states,
-        trace.actions,
-        combo_lik,
-        arrays.combo,
-        start,
-        alpha,
-        scale,
-        xi,
-        gamma_combo,
-        np.empty((0, 0)),
-    )
+def pool_counts(pomdp: Pomdp, counts: Counts) -> SufficientStats:
+    """Pool per-transition expected counts by the tied parameter each transition uses."""
     t = pomdp.transitions
     has_length = t.length_index >= 0
     lengths = np.bincount(
-        t.length_index[has_length], weights=xi[has_length], minlength=pomdp.n_length_params
+        t.length_index[has_length], weights=counts.xi[has_length], minlength=pomdp.n_length_params
     )
     actuator = np.bincount(
-        t.actuator_index, weights=xi, minlength=N_ACTIONS * N_OUTCOMES
+        t.actuator_index, weights=counts.xi, minlength=N_ACTIONS * N_OUTCOMES
     ).reshape(N_ACTIONS, N_OUTCOMES)
-    sensor = _sensor_counts(gamma_combo, trace.reports, arrays.combo_classes)
-    return SufficientStats(lengths, sensor, actuator, float(np.log(scale).sum()), len(trace))
+    return SufficientStats(
+        lengths, counts.sensor.copy(), actuator, counts.log_likelihood, counts.steps, counts.dropped
+    )
 
 
 def _normalise(counts: np.ndarray, fallback: np.ndarray) -> np.ndarray:
@@ -282,14 +206,16 @@ def expected_counts(
     params: ModelParams,
     traces: Sequence[Trace],
     initial: np.ndarray | None = None,
+    plan: EStepPlan | None = None,
 ) -> SufficientStats:
-    """The E-step over several traces, each starting from belief `initial` (uniform)."""
-    arrays = model_arrays(pomdp, params)
-    stats = initial_stats(pomdp)
-    for trace in traces:
-        if len(trace):
-            stats = accumulate(pomdp, arrays, trace, stats, initial)
-    return stats
+    """The E-step over several traces, each starting from belief `initial` (uniform).
+
+    A step that no state can explain (the robot did what the map does not allow, e.g.
+    drove into a room) is left out: the trace is learned from up to it and, with the
+    start pose unknown again, after it (`SufficientStats.dropped` counts them).
+    """
+    counts = e_step(model_arrays(pomdp, params), traces, plan or EStepPlan(), initial)
+    return pool_counts(pomdp, counts)
 
 
 def baum_welch(
@@ -302,6 +228,7 @@ def baum_welch(
     progress: ProgressFn | None = None,
     initial: np.ndarray | None = None,
     stop: Callable[[ModelParams, ModelParams], bool] | None = None,
+    plan: EStepPlan | None = None,
 ) -> BaumWelchResult:
     """Fit `params` to `traces` by extended Baum-Welch, starting from `params`.
 
@@ -314,7 +241,7 @@ def baum_welch(
     started = time.perf_counter()
     previous, stopped = params, False
     while True:
-        stats = expected_counts(pomdp, params, traces, initial)
+        stats = expected_counts(pomdp, params, traces, initial, plan)
         objective = stats.log_likelihood + log_prior(params, priors)
         monitor.report(objective)
         if progress is not None:

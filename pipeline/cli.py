@@ -101,7 +101,9 @@ def learn(
     max_m: Annotated[int | None, typer.Option("--max-m", min=2, help="cap on growth (grow-bw, default 50) or fixed lmax (bw, default 14)")] = None,
     iterations: Annotated[int, typer.Option(min=1, help="most EM iterations per Baum-Welch call")] = 100,
     tol: Annotated[float, typer.Option(min=0.0, help="EM stops when the log-likelihood gains less")] = 1e-2,
-    memory_mb: Annotated[int | None, typer.Option("--memory-mb", min=1, help="bound on the learner's memory")] = None,
+    memory_mb: Annotated[int | None, typer.Option("--memory-mb", min=1, help="bound on the learner's memory: picks checkpoints or time windows for long logs")] = None,
+    e_step: Annotated[str | None, typer.Option("--e-step", help="force memory, checkpoint (exact) or window (approximate)")] = None,
+    workers: Annotated[int | None, typer.Option(min=1, help="threads for the E-step (default: every core)")] = None,
     seed: Annotated[int, typer.Option(help="seed of the run")] = 0,
     x: Annotated[int, typer.Option("--x", min=0, help="GROW-BW X: initial range above lmin")] = 0,
     y: Annotated[int, typer.Option("--y", min=0, help="GROW-BW Y: top of the range below lmax")] = 0,
@@ -119,6 +121,8 @@ def learn(
         raise GrowbwError(f"--algorithm: {algorithm!r} is not one of grow-bw, bw")
     if not 0.0 < q < 1.0:
         raise GrowbwError(f"--q: {q} must be strictly between 0 and 1")
+    if e_step not in (None, "memory", "checkpoint", "window"):
+        raise GrowbwError(f"--e-step: {e_step!r} is not one of memory, checkpoint, window")
     settings = LearnSettings(
         algorithm=algorithm,
         min_m=min_m,
@@ -128,6 +132,8 @@ def learn(
         grow=GrowSettings(x=x, y=y, z=z, p=p, q=q),
         seed=seed,
         memory_mb=memory_mb,
+        e_step=e_step,
+        workers=workers,
         use_xy=not no_xy,
     )
     outcome = learn_inputs(

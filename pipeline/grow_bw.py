@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pipeline.baum_welch import BaumWelchResult, baum_welch
-from pipeline.errors import ModelError
+from pipeline.estep import EStepPlan, plan_e_step
 from pipeline.model import (
     LengthBounds,
     ModelParams,
@@ -99,6 +99,11 @@ class LearnSettings:
     """Take the map's sketch coordinates as a (weaker) guess where it gives no sketch_m."""
     seed: int = 0
     memory_mb: int | None = None
+    """Bound on the E-step's memory; None: keep every trace's messages in memory."""
+    e_step: str | None = None
+    """Force an E-step mode (memory, checkpoint, window); None: the fastest that fits."""
+    workers: int | None = None
+    """Threads for the E-step; None: every core."""
     early_growth: bool = True
 
     @property
@@ -120,6 +125,7 @@ class RoundRecord:
     log_likelihood: float
     seconds: float
     grown: tuple[str, ...]
+    plan: EStepPlan = EStepPlan()
 
 
 @dataclass(frozen=True)
@@ -292,24 +298,6 @@ def _growth_is_due(
     return due
 
 
-def e_step_bytes(pomdp: Pomdp, traces: Sequence[Trace]) -> int:
-    """Memory the E-step needs: the longest trace's forward messages plus the model."""
-    longest = max((len(t) for t in traces), default=0)
-    return 8 * (longest * pomdp.n_states + 4 * pomdp.n_transitions)
-
-
-def _check_memory(pomdp: Pomdp, traces: Sequence[Trace], settings: LearnSettings) -> None:
-    if settings.memory_mb is None:
-        return
-    need = e_step_bytes(pomdp, traces) / 2**20
-    if need > settings.memory_mb:
-        msg = (
-            f"learning needs about {need:.0f} MiB ({pomdp.n_states} states x the longest trace), "
-            f"more than --memory-mb {settings.memory_mb}"
-        )
-        raise ModelError(msg)
-
-
 def learn(
     topomap: TopoMap,
     traces: Sequence[Trace],
@@ -328,7 +316,14 @@ def learn(
     rounds: list[RoundRecord] = []
     for round_no in range(1, settings.grow.max_rounds + 1):
         pomdp = compile_pomdp(topomap, bounds, q=settings.grow.q)
-        _check_memory(pomdp, traces, settings)
+        plan = plan_e_step(
+            pomdp.n_states,
+            pomdp.n_transitions,
+            max((len(t) for t in traces), default=0),
+            settings.memory_mb,
+            settings.workers,
+            settings.e_step,
+        )
         fit: BaumWelchResult = baum_welch(
             pomdp,
             params,
@@ -337,6 +332,7 @@ def learn(
             max_iter=settings.iterations,
             tol=settings.tol,
             stop=_growth_is_due(topomap, bounds, settings) if growing and settings.early_growth else None,
+            plan=plan,
         )
         params = fit.params
         new_bounds, grown = (
@@ -360,6 +356,7 @@ def learn(
                 log_likelihood=fit.log_likelihood,
                 seconds=fit.seconds,
                 grown=grown,
+                plan=plan,
             )
         )
         if progress is not None:

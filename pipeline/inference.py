@@ -38,7 +38,7 @@ class ModelArrays(NamedTuple):
     n_states: int
     combo: np.ndarray
     combo_classes: np.ndarray
-    """True class per combo and sensor, shape (N_COMBOS, 3)."""
+    """True class per combo and sensor, shape (N_COMBOS, 3), int64."""
     sensor: np.ndarray
 
 
@@ -71,7 +71,7 @@ def model_arrays(pomdp: Pomdp, params: ModelParams) -> ModelArrays:
         values=pomdp.transition_values(params),
         n_states=pomdp.n_states,
         combo=pomdp.combo,
-        combo_classes=combo_classes(),
+        combo_classes=combo_classes().astype(np.int64),
         sensor=np.asarray(params.sensor, dtype=float),
     )
 
@@ -153,11 +153,16 @@ def smooth(
         trace.actions,
         combo_lik,
         arrays.combo,
+        arrays.combo_classes,
+        trace.reports,
         start,
         alpha,
         scale,
+        np.ones(arrays.n_states),
+        0,
+        0,
         np.zeros(len(arrays.dst)),
-        np.zeros((len(trace), N_COMBOS)),
+        np.zeros((N_SENSORS, arrays.sensor.shape[1], arrays.sensor.shape[2])),
         gamma,
     )
     return Posterior(float(np.log(scale).sum()), alpha, gamma, scale)

@@ -4,6 +4,12 @@ All matrices are one CSR over rows `action * S + state` (see `pipeline.pomdp.Tra
 successor indices unsigned so that numba emits no negative-index wraparound checks.
 Observation likelihoods come as a small table per step, `combo_lik[t, combo]`, gathered
 through each state's true-class triple `combo[s]`, so no (T, S) likelihood array is built.
+
+Both passes work on a block of steps, so that a trace can be processed whole, in blocks
+recomputed from checkpoints, or in overlapping windows: the forward pass starts from a
+given belief, the backward pass from a given beta at the block's end, and expected counts
+are added only for the steps [count_from, count_to) of the block. The kernels release the
+GIL, so blocks of different traces or windows run on several cores from threads.
 """
 
 from __future__ import annotations
@@ -27,12 +33,13 @@ def forward_pass(
     alpha: np.ndarray,
     scale: np.ndarray,
 ) -> int:
-    """Scaled forward messages.
+    """Scaled forward messages of a block.
 
-    actions: shape (T,); combo_lik: shape (T, C); combo: shape (S,); initial: shape (S,).
-    Writes alpha: shape (T, S), each row the filtered belief after step t, and scale: shape
-    (T,), the predictive probability of step t's reports. Returns -1, or the first step
-    whose reports no state can explain (then alpha and scale are valid before it).
+    actions: shape (T,); combo_lik: shape (T, C); combo: shape (S,); initial: the belief
+    before the block, shape (S,). Writes alpha: shape (T, S), the filtered belief after
+    each step, and scale: shape (T,), the predictive probability of each step's reports.
+    Returns -1, or the first step whose reports no state can explain (then alpha and
+    scale are valid before it).
     """
     n_steps = actions.shape[0]
     prev = initial
@@ -71,36 +78,55 @@ def backward_pass(
     actions: np.ndarray,
     combo_lik: np.ndarray,
     combo: np.ndarray,
-    initial: np.ndarray,
+    combo_classes: np.ndarray,
+    reports: np.ndarray,
+    before: np.ndarray,
     alpha: np.ndarray,
     scale: np.ndarray,
+    beta: np.ndarray,
+    count_from: int,
+    count_to: int,
     xi: np.ndarray,
-    gamma_combo: np.ndarray,
+    sensor_counts: np.ndarray,
     gamma: np.ndarray,
 ) -> None:
-    """Scaled backward messages, fused with the expected counts of one trace.
+    """Scaled backward messages of a block, fused with its expected counts.
 
-    Adds to xi: shape (nnz,), the expected number of times each transition was taken, and
-    to gamma_combo: shape (T, C), the posterior mass of each class triple per step. When
-    gamma has shape (T, S) it receives the smoothed posteriors; pass shape (0, 0) to skip.
+    before: the filtered belief before the block's first step, shape (S,); beta: the
+    backward message after the block's last step (ones at a trace's end), shape (S,),
+    overwritten with the message before the first step. For the steps
+    [count_from, count_to) adds to xi: shape (nnz,), the expected number of times each
+    transition was taken, and to sensor_counts: shape (3, n_classes, n_reports), the
+    expected (sensor, true class, report) counts (reports: shape (T, 3), -1 for no
+    reading; combo_classes: shape (C, 3)). When gamma has shape (T, S) it receives the
+    smoothed posteriors; pass shape (0, 0) to skip.
     """
     n_steps = actions.shape[0]
+    n_combos = combo_lik.shape[1]
     keep_gamma = gamma.shape[0] == n_steps and n_steps > 0
-    beta = np.ones(n_states)
     beta_prev = np.empty(n_states)
     weight = np.empty(n_states)
+    per_combo = np.empty(n_combos)
     for t in range(n_steps - 1, -1, -1):
         lik = combo_lik[t]
         alpha_t = alpha[t]
-        gc = gamma_combo[t]
         inv = 1.0 / scale[t]
+        counting = count_from <= t < count_to
+        per_combo[:] = 0.0
         for s in range(n_states):
             g = alpha_t[s] * beta[s]
-            gc[combo[s]] += g
+            per_combo[combo[s]] += g
             if keep_gamma:
                 gamma[t, s] = g
             weight[s] = lik[combo[s]] * beta[s] * inv
-        prev_alpha = alpha[t - 1] if t > 0 else initial
+        if counting:
+            for k in range(3):
+                r = reports[t, k]
+                if r < 0:
+                    continue
+                for c in range(n_combos):
+                    sensor_counts[k, combo_classes[c, k], r] += per_combo[c]
+        prev_alpha = alpha[t - 1] if t > 0 else before
         base = np.int64(actions[t]) * n_states
         for s in range(n_states):
             acc = 0.0
@@ -108,6 +134,8 @@ def backward_pass(
             for j in range(row_ptr[base + s], row_ptr[base + s + 1]):
                 x = val[j] * weight[dst[j]]
                 acc += x
-                xi[j] += a * x
+                if counting:
+                    xi[j] += a * x
             beta_prev[s] = acc
-        beta, beta_prev = beta_prev, beta
+        for s in range(n_states):
+            beta[s] = beta_prev[s]

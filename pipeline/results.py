@@ -130,6 +130,7 @@ def runs_table(result: LearnResult, info: RunInfo) -> pa.Table:
             "steps": [result.steps],
             "traces": [result.traces],
             "peak_rss_mb": [info.peak_rss_mb],
+            "e_step": [result.rounds[-1].plan.mode],
             "seed": [info.seed],
         },
     )

@@ -6,9 +6,10 @@ one trace per `log_id`, with the names of `pipeline.model`'s enums as values.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pyarrow as pa
@@ -123,21 +124,23 @@ def _codes(column: pa.ChunkedArray, codes: dict[str, int], source: str, what: st
     return out
 
 
-def traces_from_table(table: pa.Table, source: str = "<reports>") -> list[Trace]:
-    """Split a `reports` table into traces, one per log_id, ordered by step."""
-    missing = [
-        n for n in table_schema("reports").names if n not in table.column_names and n != "usable"
-    ]
-    if missing:
-        msg = f"{source}: not a reports table: missing column(s) {', '.join(missing)}"
-        raise ReportsError(msg)
-    if table.num_rows == 0:
-        return []
-    table = table.sort_by([("log_id", "ascending"), ("step", "ascending")])
+class _Columns(NamedTuple):
+    """One log's rows of a reports table, as codes."""
+
+    step: np.ndarray
+    actions: np.ndarray
+    reports: np.ndarray
+    t_ns: np.ndarray
+    usable: np.ndarray
+
+
+def _split_by_log(table: pa.Table, source: str) -> dict[str, _Columns]:
+    """A reports table's rows as integer codes, per log_id (rows in table order)."""
     actions = _codes(table["action"], _ACTION_CODES, source, "action")
     reports = np.stack(
         [_codes(table[s.label], _REPORT_CODES, source, s.label) for s in Sensor], axis=1
     )
+    step = table["step"].to_numpy()
     t_ns = table["t_ns"].to_numpy()
     usable = (
         table["usable"].to_numpy(zero_copy_only=False).astype(bool)
@@ -145,19 +148,58 @@ def traces_from_table(table: pa.Table, source: str = "<reports>") -> list[Trace]
         else np.ones(table.num_rows, dtype=bool)
     )
     log_ids = table["log_id"].to_numpy(zero_copy_only=False)
-    traces = []
+    out = {}
     for log_id in pc.unique(table["log_id"]).to_pylist():
         rows = np.flatnonzero(log_ids == log_id)
-        traces.append(Trace(str(log_id), actions[rows], reports[rows], t_ns[rows], usable[rows]))
-    return traces
+        out[str(log_id)] = _Columns(step[rows], actions[rows], reports[rows], t_ns[rows], usable[rows])
+    return out
 
 
-def read_reports(path: Path) -> list[Trace]:
-    """Read the traces of a `reports` Parquet file."""
+def _check_columns(names: Iterable[str], source: str) -> None:
+    missing = [
+        n for n in table_schema("reports").names if n not in set(names) and n != "usable"
+    ]
+    if missing:
+        msg = f"{source}: not a reports table: missing column(s) {', '.join(missing)}"
+        raise ReportsError(msg)
+
+
+def _trace(name: str, parts: Sequence[_Columns]) -> Trace:
+    """A trace from some of its rows, in step order."""
+    step = np.concatenate([p.step for p in parts])
+    order = np.argsort(step, kind="stable")
+    return Trace(
+        name,
+        np.concatenate([p.actions for p in parts])[order],
+        np.concatenate([p.reports for p in parts])[order],
+        np.concatenate([p.t_ns for p in parts])[order],
+        np.concatenate([p.usable for p in parts])[order],
+    )
+
+
+def traces_from_table(table: pa.Table, source: str = "<reports>") -> list[Trace]:
+    """Split a `reports` table into traces, one per log_id (sorted), ordered by step."""
+    _check_columns(table.column_names, source)
+    if table.num_rows == 0:
+        return []
+    logs = _split_by_log(table, source)
+    return [_trace(name, [logs[name]]) for name in sorted(logs)]
+
+
+def read_reports(path: Path, batch_rows: int = 65_536) -> list[Trace]:
+    """Read the traces of a `reports` Parquet file, a batch of rows at a time: the
+    strings never all sit in memory, only the small integer codes of the traces."""
     try:
-        table = pq.read_table(path)
+        parquet = pq.ParquetFile(path)
     except FileNotFoundError:
         raise ReportsError(f"{path}: no such file") from None
     except (pa.ArrowInvalid, OSError) as err:
         raise ReportsError(f"{path}: not a Parquet file ({err})") from err
-    return traces_from_table(table, str(path))
+    names = parquet.schema_arrow.names
+    _check_columns(names, str(path))
+    columns = [n for n in table_schema("reports").names if n in names]
+    parts: dict[str, list[_Columns]] = {}
+    for batch in parquet.iter_batches(batch_size=batch_rows, columns=columns):
+        for name, rows in _split_by_log(pa.Table.from_batches([batch]), str(path)).items():
+            parts.setdefault(name, []).append(rows)
+    return [_trace(name, parts[name]) for name in sorted(parts)]

@@ -67,3 +67,17 @@ def test_reports_with_unknown_values_are_rejected():
         traces_from_table(bad, "r.parquet")
     with pytest.raises(ReportsError, match="missing column"):
         traces_from_table(pa.table({"step": [0]}), "r.parquet")
+
+
+def test_reports_are_read_in_batches_into_the_same_traces(tmp_path, rng):
+    traces = [Trace(f"log{i}", rng.integers(0, 3, n), rng.integers(-1, 5, (n, 3))) for i, n in enumerate((700, 333))]
+    table = traces_to_table(traces)
+    shuffled = table.take(rng.permutation(table.num_rows))  # rows in any order
+    path = write_table(shuffled, tmp_path / "r.parquet", row_group_size=100)
+    from pipeline.traces import read_reports
+
+    back = read_reports(path, batch_rows=64)
+    for a, b in zip(traces, back):
+        assert a.name == b.name
+        np.testing.assert_array_equal(a.actions, b.actions)
+        np.testing.assert_array_equal(a.reports, b.reports)
