@@ -196,6 +196,8 @@ class BaumWelchResult:
     """The parameters one EM iteration before `params` (the same when none was run)."""
     stopped: bool = False
     """Whether `stop` ended the fit before convergence."""
+    counts: SufficientStats | None = None
+    """The expected counts of the last E-step (under `params`)."""
 
 
 ProgressFn = Callable[[int, float], None]
@@ -266,4 +268,5 @@ def baum_welch(
         dropped=stats.dropped,
         previous=previous,
         stopped=stopped,
+        counts=stats,
     )

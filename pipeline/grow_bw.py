@@ -105,6 +105,8 @@ class LearnSettings:
     workers: int | None = None
     """Threads for the E-step; None: every core."""
     early_growth: bool = True
+    prune_mass: float = 1e-3
+    """GROW-BW raises lmin above lengths whose total probability is below this (0: never)."""
 
     @property
     def cap_m(self) -> int:
@@ -226,7 +228,37 @@ def grow_bounds(
     return out, tuple(grown)
 
 
-def regrid_lengths(pmf: np.ndarray, old: LengthBounds, new: LengthBounds) -> np.ndarray:
+def raise_floors(
+    topomap: TopoMap,
+    bounds: Mapping[str, LengthBounds],
+    counts: Mapping[str, np.ndarray],
+    settings: LearnSettings,
+) -> tuple[dict[str, LengthBounds], tuple[str, ...]]:
+    """The other side of growing: raise lmin(g) above the lowest lengths when the traces
+    (the expected counts of the last E-step, not the prior's pseudo-counts) give all of
+    them together less than `prune_mass` of the group's traversals, so the model's size
+    follows the remaining uncertainty, not the length. A floor stays below the most
+    counted length."""
+    out, raised = dict(bounds), []
+    if settings.prune_mass <= 0:
+        return out, ()
+    for g in topomap.groups:
+        b = bounds[g.name]
+        n = np.asarray(counts[g.name], dtype=float)
+        if n.sum() <= 0:
+            continue
+        below = (np.cumsum(n) - n) / n.sum()  # share of the lengths below each length
+        k = int(np.flatnonzero(below <= settings.prune_mass)[-1])
+        k = min(k, int(np.argmax(n)) - 1, b.n_chains - 2)
+        if k > 0:
+            out[g.name] = LengthBounds(b.lmin + k, b.lmax, b.open_ended)
+            raised.append(g.name)
+    return out, tuple(raised)
+
+
+def regrid_lengths(
+    pmf: np.ndarray, old: LengthBounds, new: LengthBounds, smooth: float = 0.01
+) -> np.ndarray:
     """Map a length distribution onto new bounds, for a warm start.
 
     Lengths in both ranges keep their probability. The mass of an open-ended chain that now
@@ -247,7 +279,21 @@ def regrid_lengths(pmf: np.ndarray, old: LengthBounds, new: LengthBounds) -> np.
         else:
             out[0] += pmf[k]
     out = out / out.sum() if out.sum() > 0 else uniform_lengths(new)
-    return 0.99 * out + 0.01 * uniform_lengths(new)
+    return (1.0 - smooth) * out + smooth * uniform_lengths(new)
+
+
+def _on(
+    counts: Mapping[str, np.ndarray],
+    old: Mapping[str, LengthBounds],
+    new: Mapping[str, LengthBounds],
+) -> dict[str, np.ndarray]:
+    """Counts of lengths carried onto grown bounds (the open chain's spread over its growth)."""
+    out = {}
+    for g, n in counts.items():
+        total = float(np.sum(n))
+        share = regrid_lengths(n / total, old[g], new[g], smooth=0.0) if total > 0 else np.zeros(new[g].n_chains)
+        out[g] = share * total
+    return out
 
 
 def _base_lengths(group: LengthGroup, bounds: LengthBounds, settings: LearnSettings) -> np.ndarray:
@@ -367,13 +413,19 @@ def learn(
             )
         if not grown:
             break
+        counted = pomdp.unflatten_lengths(fit.counts.lengths)
+        floors, raised = (
+            raise_floors(topomap, new_bounds, _on(counted, bounds, new_bounds), settings)
+            if growing
+            else (new_bounds, ())
+        )
         params = params.with_lengths(
             {
-                g: regrid_lengths(pmf, bounds[g], new_bounds[g]) if g in grown else pmf
+                g: regrid_lengths(pmf, bounds[g], floors[g]) if g in grown or g in raised else pmf
                 for g, pmf in params.lengths.items()
             }
         )
-        bounds = new_bounds
+        bounds = floors
     return LearnResult(
         pomdp=pomdp,
         params=params,

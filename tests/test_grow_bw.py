@@ -12,6 +12,7 @@ from pipeline.grow_bw import (
     grow_bounds,
     initial_bounds,
     learn,
+    raise_floors,
     regrid_lengths,
 )
 from pipeline.model import LengthBounds
@@ -131,3 +132,14 @@ def test_a_sketch_beats_the_drawing_and_the_drawing_can_be_ignored():
     assert initial_bounds(topomap, settings)["bc"] == LengthBounds(2, 10)
     blind = initial_bounds(topomap, LearnSettings(use_xy=False))
     assert blind["ab"] == LengthBounds(2, 3) and blind["bc"] == LengthBounds(2, 10)
+
+
+def test_floors_rise_above_lengths_the_traces_never_took():
+    topomap = two_corridor_map()
+    settings = LearnSettings(prune_mass=1e-3)
+    bounds = {"c1": LengthBounds(2, 9), "c2": LengthBounds(2, 5)}
+    counts = {"c1": np.array([0, 0, 1e-5, 0, 2.0, 3.0, 0.5, 0.1]), "c2": np.array([0.5, 1.0, 0.2, 0.1])}
+    raised, which = raise_floors(topomap, bounds, counts, settings)
+    assert which == ("c1",) and raised["c1"] == LengthBounds(6, 9)  # 1e-5 of 5.6 below 6; mode 7
+    assert raised["c2"] == bounds["c2"]
+    assert raise_floors(topomap, bounds, counts, LearnSettings(prune_mass=0))[1] == ()
