@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -88,6 +88,9 @@ class DiscretiseSettings:
     """Steps with nothing closed within this distance on either side are in an open area."""
     open_area_steps: int = 3
     off_axis_steps: int = 2
+    calibrate_odometry: bool = True
+    """Correct the odometry's scale by the range sensors (see `odometry_scale`)."""
+    scale_min_pairs: int = 20
 
 
 @dataclass(frozen=True)
@@ -112,6 +115,10 @@ class Odometry:
 
     def __len__(self) -> int:
         return len(self.t_ns)
+
+    def scaled(self, factor: float) -> Odometry:
+        """The same motion with every distance multiplied by `factor`."""
+        return Odometry(self.t_ns, self.x_m * factor, self.y_m * factor, self.yaw_rad)
 
 
 @dataclass(frozen=True)
@@ -187,6 +194,66 @@ def _rays_relative(odometry: Odometry, motion: Motion, rays: RayBatch) -> dict[s
         "o_lat": o_lat,
         "dev": dev,
     }
+
+
+def ahead_ranges(rays: RayBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per laser scan: time, sensor key and the range straight ahead (the median of the
+    hits within 5 degrees of the robot's front), shapes (n,). Sonars give none: their
+    wide cones see the side walls as often as the wall ahead, which biases the scale."""
+    ahead = (np.abs(np.angle(np.exp(1j * rays.angle_rad))) <= math.radians(5.0)) & np.isfinite(rays.range_m)
+    if not rays.laser or not ahead.any():
+        empty = np.zeros(0)
+        return empty.astype(np.int64), empty.astype(np.int64), empty
+    scans = rays.scan[ahead]
+    ranges = rays.range_m[ahead] + rays.origin_x_m[ahead]
+    uniq, first, inverse = np.unique(scans, return_index=True, return_inverse=True)
+    order = np.argsort(inverse, kind="stable")
+    bounds = np.searchsorted(inverse[order], np.arange(len(uniq) + 1))
+    median = np.array([np.median(ranges[order][a:b]) for a, b in zip(bounds[:-1], bounds[1:])])
+    return rays.t_ns[ahead][first], np.zeros(len(uniq), dtype=np.int64), median
+
+
+def odometry_scale(
+    odometry: Odometry, ahead: tuple[np.ndarray, np.ndarray, np.ndarray], settings: DiscretiseSettings
+) -> float:
+    """How far the robot really goes per odometry metre, from the range sensors.
+
+    Wheel odometry has a scale error (worn or mis-sized wheels); a laser does not.
+    Driving straight at a wall, the range ahead shrinks by the true distance travelled:
+    the median of (range decrease) / (odometry distance) over pairs of readings of one
+    sensor about a metre apart, without turning in between, is the scale. 1 when there
+    are too few such pairs or they disagree.
+    """
+    t, key, rng = ahead
+    if len(t) < 2 or len(odometry) < 2:
+        return 1.0
+    order = np.lexsort((t, key))
+    t, key, rng = t[order], key[order], rng[order]
+    travelled = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(odometry.x_m), np.diff(odometry.y_m)))])
+    here = np.interp(t, odometry.t_ns, travelled)
+    yaw = np.interp(t, odometry.t_ns, odometry.yaw_rad)
+    # pair each reading with the first of the same sensor about a metre further on
+    later = np.searchsorted(here + 1e9 * key, here + 1e9 * key + 1.0)
+    later = np.minimum(later, len(t) - 1)
+    i = np.arange(len(t))
+    progress = here[later] - here[i]
+    drop = rng[i] - rng[later]
+    use = (
+        (key[later] == key)
+        & (np.abs(yaw[later] - yaw) < math.radians(2.0))
+        & (progress > 0.5)
+        & (progress < 3.0)
+        & (rng[later] > 0.5)
+        & (np.abs(drop - progress) < 0.2 * progress)
+    )
+    if use.sum() < settings.scale_min_pairs:
+        return 1.0
+    ratio = drop[use] / progress[use]
+    scale = float(np.median(ratio))
+    spread = float(np.median(np.abs(ratio - scale)))
+    if spread > 0.05 or not 0.8 < scale < 1.2:
+        return 1.0
+    return scale
 
 
 def grid_observations(rays: RayBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -536,6 +603,8 @@ class DiscreteReports:
     actions: np.ndarray
     reports: np.ndarray
     usable: np.ndarray
+    odometry_scale: float = 1.0
+    """True metres per odometry metre, as the range sensors measured it (1: not measured)."""
 
     def __len__(self) -> int:
         return len(self.t_ns)
@@ -678,7 +747,16 @@ def discretise(
     def batches() -> Iterator[RayBatch]:
         return iter(ray_batches()) if callable(ray_batches) else iter(ray_batches)
 
-    obs = [grid_observations(b) for b in batches()]
+    obs, ahead = [], []
+    for b in batches():
+        obs.append(grid_observations(b))
+        ahead.append(ahead_ranges(b))
+    scale = 1.0
+    if settings.calibrate_odometry and ahead:
+        joined = tuple(np.concatenate([a[i] for a in ahead]) for i in range(3))
+        scale = odometry_scale(odometry, joined, settings)  # type: ignore[arg-type]
+        if scale != 1.0:
+            odometry = odometry.scaled(scale)
     grid = None
     if obs:
         t = np.concatenate([o[0] for o in obs])
@@ -693,4 +771,4 @@ def discretise(
         evidence.wall_m = wall_distances(odometry, motion, batches(), settings)
         for rays in batches():
             accumulate_evidence(odometry, motion, rays, evidence)
-    return make_reports(motion, evidence)
+    return replace(make_reports(motion, evidence), odometry_scale=scale)

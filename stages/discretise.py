@@ -39,6 +39,7 @@ class DiscretisedLog:
     log_id: str
     reports_path: Path
     trace: Trace
+    odometry_scale: float = 1.0
 
     def counts(self) -> dict[str, dict[str, int]]:
         """Reports per action and, per virtual sensor, per feature."""
@@ -48,6 +49,7 @@ class DiscretisedLog:
             out[sensor] = {r.label: int((col == r).sum()) for r in Report}
             out[sensor]["no reading"] = int((col < 0).sum())
         out["usable"] = {"yes": int(self.trace.usable.sum()), "no": int((~self.trace.usable).sum())}
+        out["odometry"] = {"scale (true m per odometry m)": round(self.odometry_scale, 4)}
         return out
 
 
@@ -146,9 +148,10 @@ def discretise_log(
     result: DiscreteReports = discretise(odometry, ray_batches(log_dir), settings)
     trace = Trace(log_id, result.actions, result.reports, result.t_ns, result.usable)
     table = traces_to_table([trace])
-    table = table.replace_schema_metadata({**(table.schema.metadata or {}), b"discretiser": _stamp(settings)})
+    meta = {b"discretiser": _stamp(settings), b"odometry_scale": repr(result.odometry_scale).encode()}
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}), **meta})
     path = write_table(table, log_dir / "reports.parquet")
-    return DiscretisedLog(log_id, path, trace)
+    return DiscretisedLog(log_id, path, trace, result.odometry_scale)
 
 
 def discretise_if_needed(

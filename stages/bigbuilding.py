@@ -1,0 +1,96 @@
+"""A big building, generated: 100 corridors of 10-50 m on a grid, simulated and learned.
+
+    python -m stages.bigbuilding [--corridors 100] [--seed 1] [--coverage 1] [--json OUT]
+        [--variants sketch,topology] [--corridor-models parallel]
+
+Reports, per learner variant, the final model's states, the learning time, and mistakes
+(exact, and within 1 m). `sketch` gives the map rough sketch coordinates (off by about
+15 % of a spacing); `topology` gives none, so GROW-BW grows every corridor from 3 m.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from ruamel.yaml import YAML
+
+from pipeline.buildings import grid_building
+from pipeline.grow_bw import LearnSettings
+from pipeline.tables import atomic_write_text
+from stages.evaluate import evaluate_run
+from stages.learn import learn_inputs
+from stages.simulate import simulate_log
+
+
+def write_building(directory: Path, spec: dict, truth: dict[str, int]) -> tuple[Path, Path]:
+    directory.mkdir(parents=True, exist_ok=True)
+    map_path, truth_path = directory / "map.yaml", directory / "truth.csv"
+    yaml_writer = YAML()
+    yaml_writer.default_flow_style = None
+    with map_path.open("w") as f:
+        yaml_writer.dump(spec, f)
+    truth_path.write_text("corridor,length_m\n" + "".join(f"{c},{v}\n" for c, v in truth.items()))
+    return map_path, truth_path
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--corridors", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--coverage", type=int, default=1)
+    parser.add_argument("--variants", default="sketch,topology")
+    parser.add_argument("--corridor-models", default="parallel")
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args(argv)
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="growbw-big-") as tmp:
+        work = Path(tmp)
+        for variant in args.variants.split(","):
+            rng = np.random.default_rng(args.seed)
+            building = grid_building(
+                args.corridors, rng, sketch_error=0.15 if variant == "sketch" else None,
+                name=f"grid{args.corridors}",
+            )
+            map_path, truth_path = write_building(work / variant, building.spec, building.truth)
+            log = work / variant / "run.mcap"
+            started = time.perf_counter()
+            sim = simulate_log(map_path, truth_path, log, args.seed, args.coverage, "laser", "mcap")
+            sim_s = time.perf_counter() - started
+            for model in args.corridor_models.split(","):
+                out = work / variant / f"out-{model}"
+                settings = LearnSettings(max_m=60, seed=args.seed, **({"corridor_model": model} if model != "parallel" else {}))
+                started = time.perf_counter()
+                outcome = learn_inputs([log], map_path, out, settings)
+                learn_s = time.perf_counter() - started
+                exact = evaluate_run(out, truth_path, 0)
+                within = evaluate_run(out, truth_path, 1)
+                r = outcome.result
+                rows.append({
+                    "variant": variant, "corridor_model": model, "corridors": args.corridors,
+                    "total_length_m": int(sum(building.truth.values())),
+                    "driven_m": round(sim.distance_m), "simulated_s": round(sim.duration_s),
+                    "simulation_seconds": round(sim_s, 1), "steps": r.steps,
+                    "states": r.pomdp.n_states, "transitions": r.pomdp.n_transitions,
+                    "bw_calls": len(r.rounds), "iterations": r.iterations,
+                    "largest_round_states": max(x.states for x in r.rounds),
+                    "learn_seconds": round(learn_s, 1),
+                    "mistakes": exact.corridor_mistakes, "mistakes_over_1m": within.corridor_mistakes,
+                    "max_error_m": exact.max_error_m,
+                })
+                print(json.dumps(rows[-1]), flush=True)
+    head = f"{'variant':<9} {'model':<9} {'states':>7} {'largest':>8} {'calls':>5} {'iters':>5} {'learn s':>8} {'mistakes':>8} {'>1 m':>5} {'max err':>7}"
+    print(head)
+    for r in rows:
+        print(f"{r['variant']:<9} {r['corridor_model']:<9} {r['states']:>7} {r['largest_round_states']:>8} {r['bw_calls']:>5} "
+              f"{r['iterations']:>5} {r['learn_seconds']:>8} {r['mistakes']:>4}/{r['corridors']:<3} {r['mistakes_over_1m']:>5} {r['max_error_m']:>7}")
+    if args.json:
+        atomic_write_text(args.json, json.dumps(rows, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
