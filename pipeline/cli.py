@@ -101,7 +101,7 @@ def learn(
     max_m: Annotated[int | None, typer.Option("--max-m", min=2, help="cap on growth (grow-bw, default 50) or fixed lmax (bw, default 14)")] = None,
     iterations: Annotated[int, typer.Option(min=1, help="most EM iterations per Baum-Welch call")] = 100,
     tol: Annotated[float, typer.Option(min=0.0, help="EM stops when the log-likelihood gains less")] = 1e-2,
-    memory_mb: Annotated[int | None, typer.Option("--memory-mb", min=1, help="bound on the learner's memory: picks checkpoints or time windows for long logs")] = None,
+    memory_mb: Annotated[int | None, typer.Option("--memory-mb", min=1, help="bound on the learner's memory, MiB (default 2048): picks checkpoints or time windows for long logs")] = None,
     e_step: Annotated[str | None, typer.Option("--e-step", help="force memory, checkpoint (exact) or window (approximate)")] = None,
     workers: Annotated[int | None, typer.Option(min=1, help="threads for the E-step (default: every core)")] = None,
     seed: Annotated[int, typer.Option(help="seed of the run")] = 0,

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.errors import ModelError
 from pipeline.inference import ModelArrays, observation_table
 from pipeline.kernels import backward_pass, forward_pass
 from pipeline.model import N_CLASSES, N_REPORTS, N_SENSORS
@@ -38,6 +39,8 @@ from pipeline.traces import Trace
 __all__ = ["EStepPlan", "Counts", "plan_e_step", "trace_counts", "e_step", "default_workers"]
 
 MODES = ("memory", "checkpoint", "window")
+DEFAULT_MEMORY_MB = 2048
+"""The E-step's budget when none is given: robots share their computer (paper section 4)."""
 
 
 def default_workers() -> int:
@@ -73,8 +76,9 @@ def plan_e_step(
     mode: str | None = None,
     overlap: int = 200,
 ) -> EStepPlan:
-    """The fastest plan that fits the budget: in memory if every worker can hold its
-    trace's messages, else exact checkpoints, else windows sized to the budget.
+    """The fastest plan that fits the budget (DEFAULT_MEMORY_MB if None): in memory if
+    every worker can hold its trace's messages, else exact checkpoints, else windows sized
+    to the budget; `mode` forces one (an error if it cannot fit).
 
     Per worker the E-step holds forward messages (8 S bytes a step) and one count per
     transition (8 bytes each); the model itself is shared.
@@ -82,15 +86,23 @@ def plan_e_step(
     workers = workers or default_workers()
     row = 8.0 * n_states
     fixed = 8.0 * n_transitions * (workers + 3)
-    if memory_mb is None and mode is None:
-        return EStepPlan("memory", 0, overlap, workers)
-    budget = (memory_mb or float("inf")) * 2**20 - fixed
+    memory_mb = DEFAULT_MEMORY_MB if memory_mb is None else memory_mb
+    budget = memory_mb * 2**20 - fixed
     per_worker = budget / workers
     if mode in (None, "memory") and longest * row <= per_worker:
         return EStepPlan("memory", 0, overlap, workers)
+    if mode == "memory":
+        msg = (
+            f"the in-memory E-step needs {(longest * row * workers + fixed) / 2**20:.0f} MiB, "
+            f"more than --memory-mb {memory_mb:g}"
+        )
+        raise ModelError(msg)
     block = max(1, int(math.ceil(math.sqrt(max(longest, 1)))))
     if mode in (None, "checkpoint") and (block + longest / block + 1) * row <= per_worker:
         return EStepPlan("checkpoint", block, overlap, workers)
+    if mode == "checkpoint":
+        need = (block + longest / block + 1) * row * workers + fixed
+        raise ModelError(f"checkpoints need {need / 2**20:.0f} MiB, more than --memory-mb {memory_mb:g}")
     window = int(per_worker / row) - 2 * overlap
     if window < max(overlap, 50):
         need = (2 * overlap + max(overlap, 50)) * row * workers + fixed
@@ -99,8 +111,6 @@ def plan_e_step(
             f"{max(overlap, 50)} steps with {overlap} of overlap on {workers} core(s)), "
             f"more than --memory-mb {memory_mb:g}"
         )
-        from pipeline.errors import ModelError  # noqa: PLC0415 (keep the import light)
-
         raise ModelError(msg)
     return EStepPlan("window", window, overlap, workers)
 

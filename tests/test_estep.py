@@ -72,7 +72,8 @@ def test_an_unexplained_step_is_left_out_in_every_mode(plan):
 
 
 def test_plans_follow_the_budget():
-    assert plan_e_step(10_000, 120_000, 20_000, None).mode == "memory"
+    assert plan_e_step(10_000, 120_000, 2_000, None).mode == "memory"
+    assert plan_e_step(10_000, 120_000, 20_000, None, workers=2).mode == "checkpoint"  # 2 GiB default
     assert plan_e_step(10_000, 120_000, 1_000, 2_000, workers=2).mode == "memory"
     ck = plan_e_step(10_000, 120_000, 100_000, 300, workers=2)
     assert ck.mode == "checkpoint" and ck.block == 317
