@@ -36,7 +36,7 @@ from pipeline.model import (
     ModelParams,
     Priors,
 )
-from pipeline.pomdp import Pomdp
+from pipeline.pomdp import Pomdp, lengths_from_hazards
 from pipeline.traces import Trace
 
 __all__ = [
@@ -68,8 +68,12 @@ class SufficientStats:
     steps: int = 0
     dropped: int = 0
     """Steps left out because no state could explain them (see `expected_counts`)."""
+    onward: np.ndarray | None = None
+    """Linear corridors only: per length, the expected traversals that went on past it
+    (the at-risk count of its hazard less the lengths observed); see `_hazard_counts`."""
 
     def __add__(self, other: SufficientStats) -> SufficientStats:
+        onward = None if self.onward is None or other.onward is None else self.onward + other.onward
         return SufficientStats(
             self.lengths + other.lengths,
             self.sensor + other.sensor,
@@ -77,22 +81,83 @@ class SufficientStats:
             self.log_likelihood + other.log_likelihood,
             self.steps + other.steps,
             self.dropped + other.dropped,
+            onward,
         )
 
 
 def pool_counts(pomdp: Pomdp, counts: Counts) -> SufficientStats:
-    """Pool per-transition expected counts by the tied parameter each transition uses."""
+    """Pool per-transition expected counts by the tied parameter each transition uses.
+
+    Parallel corridors: a group's count of length l is the expected number of branches into
+    chain l. Linear corridors: see `_hazard_counts`.
+    """
     t = pomdp.transitions
     has_length = t.length_index >= 0
     lengths = np.bincount(
         t.length_index[has_length], weights=counts.xi[has_length], minlength=pomdp.n_length_params
     )
+    onward = None
+    if pomdp.corridor_model == "linear":
+        lengths, onward = _hazard_counts(pomdp, counts.xi, lengths)
     actuator = np.bincount(
         t.actuator_index, weights=counts.xi, minlength=N_ACTIONS * N_OUTCOMES
     ).reshape(N_ACTIONS, N_OUTCOMES)
     return SufficientStats(
-        lengths, counts.sensor.copy(), actuator, counts.log_likelihood, counts.steps, counts.dropped
+        lengths, counts.sensor.copy(), actuator, counts.log_likelihood, counts.steps,
+        counts.dropped, onward,
     )
+
+
+def _hazard_counts(
+    pomdp: Pomdp, xi: np.ndarray, entered: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Counts of lengths observed in the linear corridor model, A(l), and of traversals
+    going on past them, both shape (n_length_params,); both add up over traces.
+
+    A traversal towards `from` enters the chain at position l - 1 with p(l) (`entered`, the
+    branch counts); one towards `to` leaves it at position l - 1 with the hazard h(l) or
+    goes on with 1 - h(l). With the hazards as parameters (p(l) = h(l) prod_{k<l} (1 - h(k)))
+    the expected complete-data log-likelihood separates, and its maximum is
+        h(l) = A(l) / (A(l) + G(l) + sum_{m > l} entered(m)),  A(l) = leave(l) + entered(l),
+    G(l) the count of going on at position l - 1. When every traversal towards `to` starts
+    at the `from` node, G(l) is the sum of the longer lengths' counts and the hazards are
+    those of A(l) alone; robots that turn around inside a chain (or start there) make the
+    difference, and a pooling of A(l) alone could lower the likelihood. The onward counts
+    G(l) + sum_{m > l} entered(m) let the M-step find the hazards exactly, a Dirichlet
+    prior included (see `_linear_lengths`).
+    """
+    t = pomdp.transitions
+    n = pomdp.n_length_params
+    has = t.hazard_index >= 0
+    leaving, going = has & t.hazard_leave, has & ~t.hazard_leave
+    leave = np.bincount(t.hazard_index[leaving], weights=xi[leaving], minlength=n)
+    go_on = np.bincount(t.hazard_index[going], weights=xi[going], minlength=n)
+    out, onward = np.zeros(n), np.zeros(n)
+    for group, offset in pomdp.length_offset.items():
+        part = slice(offset, offset + pomdp.bounds[group].n_chains)
+        observed = leave[part] + entered[part]
+        longer = np.append(np.cumsum(entered[part][::-1])[::-1][1:], 0.0)
+        onward[part] = go_on[part] + longer
+        out[part] = observed
+    return out, onward
+
+
+def _linear_lengths(
+    observed: np.ndarray, onward: np.ndarray, alpha: np.ndarray, fallback: np.ndarray
+) -> np.ndarray:
+    """The MAP length distribution of a linear corridor group under Dirichlet(alpha + 1).
+
+    With p(l) = h(l) prod_{k<l} (1 - h(k)), the prior's alpha(l) log p(l) adds alpha(l) to
+    the lengths observed at l and the pseudo-counts of every longer length to the
+    traversals that went on past l, so h(l) = (A(l) + alpha(l)) / (A(l) + alpha(l) +
+    onward(l) + sum_{m > l} alpha(m)) maximises the objective exactly."""
+    longer_alpha = np.append(np.cumsum(alpha[::-1])[::-1][1:], 0.0)
+    hit = observed + alpha
+    at_risk = hit + onward + longer_alpha
+    if at_risk.sum() <= 0:
+        return fallback
+    hazard = np.divide(hit, at_risk, out=np.ones_like(hit), where=at_risk > 0)
+    return lengths_from_hazards(hazard)
 
 
 def _normalise(counts: np.ndarray, fallback: np.ndarray) -> np.ndarray:
@@ -111,8 +176,13 @@ def m_step(
     lengths = {}
     for group, offset in pomdp.length_offset.items():
         n = pomdp.bounds[group].n_chains
-        counts = stats.lengths[offset : offset + n] + priors.length_prior(group, n)
-        lengths[group] = _normalise(counts, np.asarray(previous.lengths[group], dtype=float))
+        alpha = priors.length_prior(group, n)
+        before = np.asarray(previous.lengths[group], dtype=float)
+        if stats.onward is not None:  # linear corridors: the hazards' exact MAP
+            part = slice(offset, offset + n)
+            lengths[group] = _linear_lengths(stats.lengths[part], stats.onward[part], alpha, before)
+        else:
+            lengths[group] = _normalise(stats.lengths[offset : offset + n] + alpha, before)
     return ModelParams(
         lengths=lengths,
         sensor=_normalise(stats.sensor + priors.sensor, previous.sensor),

@@ -112,6 +112,7 @@ def learn(
     q: Annotated[float, typer.Option("--q", min=0.0, max=1.0, help="self-transition probability of open-ended chains")] = 0.5,
     force: Annotated[bool, typer.Option(help="learn again even if the output is up to date")] = False,
     no_xy: Annotated[bool, typer.Option("--no-xy", help="ignore the map's sketch coordinates as a length guess")] = False,
+    corridor_model: Annotated[str, typer.Option("--corridor-model", help="parallel (a chain per length, the paper's) or linear (states linear in the length, less exact)")] = "parallel",
     topic: TopicOption = None,
 ) -> None:
     """Learn the map's lengths and the robot's models from logs or reports; write the tables into OUT."""
@@ -121,6 +122,8 @@ def learn(
         raise GrowbwError(f"--algorithm: {algorithm!r} is not one of grow-bw, bw")
     if not 0.0 < q < 1.0:
         raise GrowbwError(f"--q: {q} must be strictly between 0 and 1")
+    if corridor_model not in ("parallel", "linear"):
+        raise GrowbwError(f"--corridor-model: {corridor_model!r} is not one of parallel, linear")
     if e_step not in (None, "memory", "checkpoint", "window"):
         raise GrowbwError(f"--e-step: {e_step!r} is not one of memory, checkpoint, window")
     settings = LearnSettings(
@@ -135,6 +138,7 @@ def learn(
         e_step=e_step,
         workers=workers,
         use_xy=not no_xy,
+        corridor_model=corridor_model,
     )
     outcome = learn_inputs(
         inputs, map_path, out, settings, progress=Progress(), force=force, topics=parse_topics(topic)

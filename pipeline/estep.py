@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -36,7 +36,15 @@ from pipeline.kernels import backward_pass, forward_pass
 from pipeline.model import N_CLASSES, N_REPORTS, N_SENSORS
 from pipeline.traces import Trace
 
-__all__ = ["EStepPlan", "Counts", "plan_e_step", "trace_counts", "e_step", "default_workers"]
+__all__ = [
+    "EStepPlan",
+    "Counts",
+    "plan_e_step",
+    "trace_counts",
+    "e_step",
+    "smooth_blocks",
+    "default_workers",
+]
 
 MODES = ("memory", "checkpoint", "window")
 DEFAULT_MEMORY_MB = 2048
@@ -191,23 +199,54 @@ def _memory(arrays: ModelArrays, trace: Trace, initial: np.ndarray | None, out: 
         start, before = failed + 1, _uniform(arrays.n_states)
 
 
+OnBlock = Callable[[int, np.ndarray], None]
+
+
 def _checkpoint(
-    arrays: ModelArrays, trace: Trace, initial: np.ndarray | None, block: int, out: Counts
+    arrays: ModelArrays,
+    trace: Trace,
+    initial: np.ndarray | None,
+    block: int,
+    out: Counts,
+    on_block: OnBlock | None = None,
 ) -> None:
     start, before = 0, initial if initial is not None else _uniform(arrays.n_states)
     while start < len(trace):
-        stop = _checkpointed(arrays, trace, start, before, block, out)
+        stop = _checkpointed(arrays, trace, start, before, block, out, on_block)
         if stop >= len(trace):
             return
         out.dropped += 1
         start, before = stop + 1, _uniform(arrays.n_states)
 
 
+def smooth_blocks(
+    arrays: ModelArrays,
+    trace: Trace,
+    on_block: OnBlock,
+    initial: np.ndarray | None = None,
+    block: int | None = None,
+) -> Counts:
+    """Smoothed posteriors p(state_t | trace) in O(sqrt(T) S) memory: `on_block(first,
+    gamma)` receives each block's posteriors, shape (b, S), last block first. Steps no
+    state explains get none (the trace goes on after them with the pose unknown)."""
+    out = Counts.zeros(len(arrays.dst))
+    size = block or max(1, int(math.ceil(math.sqrt(max(len(trace), 1)))))
+    _checkpoint(arrays, trace, initial, size, out, on_block)
+    return out
+
+
 def _checkpointed(
-    arrays: ModelArrays, trace: Trace, start: int, before: np.ndarray, block: int, out: Counts
+    arrays: ModelArrays,
+    trace: Trace,
+    start: int,
+    before: np.ndarray,
+    block: int,
+    out: Counts,
+    on_block: OnBlock | None = None,
 ) -> int:
     """Exact forward-backward from `start` with checkpoints every `block` steps, up to the
-    trace's end or to the first unexplained step, which it returns."""
+    trace's end or to the first unexplained step, which it returns; `on_block` receives
+    each block's smoothed posteriors."""
     n = arrays.n_states
     checkpoints = [before.copy()]
     buffer = np.empty((block, n))
@@ -232,6 +271,7 @@ def _checkpointed(
     if stop < len(trace) and edges[-1] < stop:
         edges.append(stop)
     beta = np.ones(n)
+    gamma = np.empty((block, n)) if on_block is not None else np.empty((0, 0))
     for k in range(len(edges) - 2, -1, -1):  # backward: recompute each block from its start
         a, z = edges[k], edges[k + 1]
         reports = trace.reports[a:z]
@@ -243,10 +283,13 @@ def _checkpointed(
         backward_pass(
             arrays.row_ptr, arrays.dst, arrays.values, n,
             trace.actions[a:z], lik, arrays.combo, arrays.combo_classes, reports, checkpoints[k],
-            buffer[: z - a], scale[: z - a], beta, 0, z - a, out.xi, out.sensor, np.empty((0, 0)),
+            buffer[: z - a], scale[: z - a], beta, 0, z - a, out.xi, out.sensor,
+            gamma[: z - a] if on_block is not None else gamma,
         )
         out.log_likelihood += float(np.log(scale[: z - a]).sum())
         out.steps += z - a
+        if on_block is not None:
+            on_block(a, gamma[: z - a])
     return stop
 
 

@@ -99,7 +99,7 @@ class LearnSettings:
     """Take the map's sketch coordinates as a (weaker) guess where it gives no sketch_m."""
     seed: int = 0
     memory_mb: int | None = None
-    """Bound on the E-step's memory; None: keep every trace's messages in memory."""
+    """Bound on the E-step's memory, MiB; None: 2048 (`pipeline.estep.DEFAULT_MEMORY_MB`)."""
     e_step: str | None = None
     """Force an E-step mode (memory, checkpoint, window); None: the fastest that fits."""
     workers: int | None = None
@@ -107,6 +107,9 @@ class LearnSettings:
     early_growth: bool = True
     prune_mass: float = 1e-3
     """GROW-BW raises lmin above lengths whose total probability is below this (0: never)."""
+    corridor_model: str = "parallel"
+    """How corridors are compiled: `parallel` (a chain per length, the paper's) or `linear`
+    (one chain of lmax - 1 cells: fewer states, less accurate; see `pipeline.pomdp`)."""
 
     @property
     def cap_m(self) -> int:
@@ -361,7 +364,7 @@ def learn(
     params = initial_params(topomap, bounds, settings)
     rounds: list[RoundRecord] = []
     for round_no in range(1, settings.grow.max_rounds + 1):
-        pomdp = compile_pomdp(topomap, bounds, q=settings.grow.q)
+        pomdp = compile_pomdp(topomap, bounds, q=settings.grow.q, corridor_model=settings.corridor_model)
         plan = plan_e_step(
             pomdp.n_states,
             pomdp.n_transitions,

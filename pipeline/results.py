@@ -41,13 +41,14 @@ def most_probable_length(pmf: np.ndarray, bounds: LengthBounds, q: float) -> tup
     return bounds.lmin + k, float(exact[k])
 
 
-def corridors_table(result: LearnResult) -> pa.Table:
+def corridors_table(result: LearnResult, run_id: str = "") -> pa.Table:
     """One row per corridor; `sketch_m` is the map's guess that informed the prior."""
     topomap, pomdp, params = result.pomdp.topomap, result.pomdp, result.params
     rows: dict[str, list] = {k: [] for k in (
         "corridor", "grp", "learned_length_m", "probability", "min_m", "max_m", "open_ended",
         "sketch_m",
     )}
+    rows["run_id"] = [run_id] * len(topomap.corridors)
     for name, corridor in topomap.corridors.items():
         group = topomap.group_of(name)
         bounds = pomdp.bounds[group.name]
@@ -64,13 +65,14 @@ def corridors_table(result: LearnResult) -> pa.Table:
     return make_table("corridors", rows)
 
 
-def corridor_lengths_table(result: LearnResult) -> pa.Table:
+def corridor_lengths_table(result: LearnResult, run_id: str = "") -> pa.Table:
     topomap, pomdp, params = result.pomdp.topomap, result.pomdp, result.params
-    rows: dict[str, list] = {k: [] for k in ("corridor", "length_m", "probability", "open_ended")}
+    rows: dict[str, list] = {k: [] for k in ("run_id", "corridor", "length_m", "probability", "open_ended")}
     for name in topomap.corridors:
         group = topomap.group_of(name).name
         bounds = pomdp.bounds[group]
         for k, length in enumerate(bounds.lengths):
+            rows["run_id"].append(run_id)
             rows["corridor"].append(name)
             rows["length_m"].append(int(length))
             rows["probability"].append(float(params.lengths[group][k]))
@@ -78,11 +80,12 @@ def corridor_lengths_table(result: LearnResult) -> pa.Table:
     return make_table("corridor_lengths", rows)
 
 
-def sensor_model_table(params: ModelParams) -> pa.Table:
-    rows: dict[str, list] = {k: [] for k in ("sensor", "truth", "report", "probability")}
+def sensor_model_table(params: ModelParams, run_id: str = "") -> pa.Table:
+    rows: dict[str, list] = {k: [] for k in ("run_id", "sensor", "truth", "report", "probability")}
     for sensor in Sensor:
         for cls in SensorClass:
             for report in Report:
+                rows["run_id"].append(run_id)
                 rows["sensor"].append(sensor.label)
                 rows["truth"].append(cls.label)
                 rows["report"].append(report.label)
@@ -90,10 +93,11 @@ def sensor_model_table(params: ModelParams) -> pa.Table:
     return make_table("sensor_model", rows)
 
 
-def actuator_model_table(params: ModelParams) -> pa.Table:
-    rows: dict[str, list] = {k: [] for k in ("action", "outcome", "probability")}
+def actuator_model_table(params: ModelParams, run_id: str = "") -> pa.Table:
+    rows: dict[str, list] = {k: [] for k in ("run_id", "action", "outcome", "probability")}
     for action in Action:
         for outcome in Outcome:
+            rows["run_id"].append(run_id)
             rows["action"].append(action.label)
             rows["outcome"].append(outcome.label)
             rows["probability"].append(float(params.actuator[action, outcome]))

@@ -82,14 +82,18 @@ class Trace:
             self.usable[start:stop],
         )
 
+    def usable_spans(self, min_steps: int = 2) -> list[tuple[int, int]]:
+        """The runs [start, stop) of usable steps at least `min_steps` long."""
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], self.usable.astype(np.int8), [0]])))
+        return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2]) if b - a >= min_steps]
+
     def usable_pieces(self, min_steps: int = 2) -> list[Trace]:
         """The runs of usable steps, each a trace of its own (the robot's place is unknown
         again after a stretch the map cannot explain); runs shorter than `min_steps` go."""
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], self.usable.astype(np.int8), [0]])))
-        pieces = [(a, b) for a, b in zip(edges[::2], edges[1::2]) if b - a >= min_steps]
-        if len(pieces) == 1 and pieces[0] == (0, len(self)):
+        spans = self.usable_spans(min_steps)
+        if spans == [(0, len(self))]:
             return [self]
-        return [self.window(a, b, f"{self.name}#{k + 1}") for k, (a, b) in enumerate(pieces)]
+        return [self.window(a, b, f"{self.name}#{k + 1}") for k, (a, b) in enumerate(spans)]
 
 
 def traces_to_table(traces: Sequence[Trace]) -> pa.Table:

@@ -17,6 +17,7 @@ from pipeline.errors import ReportsError
 from pipeline.grow_bw import LearnResult, LearnSettings, learn
 from pipeline.hashing import digest_strings, file_digest
 from pipeline.inference import unexplained_steps
+from pipeline.posteriors import posteriors_table
 from pipeline.logs import TopicOverride
 from pipeline.results import (
     RunInfo,
@@ -37,7 +38,8 @@ from stages.ingest import ingest_log
 __all__ = ["LEARNED_TABLES", "LearnOutcome", "run_id_for", "learn_reports", "learn_inputs"]
 
 LEARNED_TABLES = (
-    "corridors", "corridor_lengths", "sensor_model", "actuator_model", "rounds", "usage", "runs",
+    "corridors", "corridor_lengths", "sensor_model", "actuator_model", "rounds", "usage",
+    "posteriors", "runs",
 )
 
 
@@ -57,7 +59,7 @@ class LearnOutcome:
             return f"run {self.run_id}: up to date"
         r = self.result
         lines = [f"{'corridor':<12} {'learned':>7} {'p':>5} {'sketch':>6}  range"]
-        for row in corridors_table(r).to_pylist():
+        for row in corridors_table(r, self.run_id).to_pylist():
             sketch = "" if row["sketch_m"] is None else f"{row['sketch_m']:g}"
             top = f"{row['max_m']}+" if row["open_ended"] else f"{row['max_m']}"
             lines.append(
@@ -120,12 +122,13 @@ def learn_reports(
     info = RunInfo(run_id=run_id, seed=settings.seed, peak_rss_mb=peak_rss_mb())
     out_dir.mkdir(parents=True, exist_ok=True)
     tables = {
-        "corridors": corridors_table(result),
-        "corridor_lengths": corridor_lengths_table(result),
-        "sensor_model": sensor_model_table(result.params),
-        "actuator_model": actuator_model_table(result.params),
+        "corridors": corridors_table(result, run_id),
+        "corridor_lengths": corridor_lengths_table(result, run_id),
+        "sensor_model": sensor_model_table(result.params, run_id),
+        "actuator_model": actuator_model_table(result.params, run_id),
         "rounds": rounds_table(result, run_id),
         "usage": usage_table(result, logs, pieces, run_id),
+        "posteriors": posteriors_table(result.pomdp, result.params, logs, run_id),
     }
     for name, table in tables.items():
         write_table(table, out_dir / f"{name}.parquet")

@@ -20,7 +20,7 @@ from pipeline.model import (
     factory_actuator_model,
     factory_sensor_model,
 )
-from pipeline.pomdp import compile_pomdp
+from pipeline.pomdp import CORRIDOR_MODELS, compile_pomdp
 from pipeline.sampling import sample_traces, true_model
 from pipeline.topomap import Heading, parse_map
 from pipeline.traces import NO_READING, Trace
@@ -66,7 +66,8 @@ def test_hand_worked_answer_and_the_coin_flip():
     np.testing.assert_allclose(bayes.lengths["c0"], [0.25, 0.5, 0.25])
 
 
-def test_tied_lengths_pool_both_ends_of_every_member():
+def tied_map():
+    """A - c1 - B - c2 - C eastwards, a door north of B, c1 and c2 equally long."""
     text = {
         "name": "tied",
         "nodes": {"A": {}, "B": {"openings": ["N"]}, "C": {}},
@@ -76,7 +77,11 @@ def test_tied_lengths_pool_both_ends_of_every_member():
         },
         "equal_length": [["c1", "c2"]],
     }
-    topomap = parse_map(text)
+    return parse_map(text)
+
+
+def test_tied_lengths_pool_both_ends_of_every_member():
+    topomap = tied_map()
     pomdp = compile_pomdp(topomap, {"c1=c2": LengthBounds(2, 4, open_ended=False)})
     params = ModelParams({"c1=c2": np.full(3, 1 / 3)}, perfect_sensor(), EXACT)
     # from C westwards: 3 m to B (a door on the right), 3 m on to A and the wall
@@ -91,13 +96,13 @@ def test_tied_lengths_pool_both_ends_of_every_member():
 
 
 @st.composite
-def tiny_problem(draw):
+def tiny_problem(draw, corridor_model="parallel"):
     seed = draw(st.integers(0, 2**32 - 1))
     rng = np.random.default_rng(seed)
     lengths = tuple(draw(st.lists(st.integers(1, 4), min_size=1, max_size=2)))
     topomap = tiny_map(lengths)
     bounds = {f"c{i}": LengthBounds(1, lmin + 2, True) for i, lmin in enumerate(lengths)}
-    pomdp = compile_pomdp(topomap, bounds, q=0.3)
+    pomdp = compile_pomdp(topomap, bounds, q=0.3, corridor_model=corridor_model)
     params = ModelParams(
         {g: rng.dirichlet(np.ones(b.n_chains) * 2) for g, b in bounds.items()},
         rng.dirichlet(np.ones(5) * 2, size=(3, 3)),
@@ -110,9 +115,11 @@ def tiny_problem(draw):
     return pomdp, params, traces
 
 
-@settings(max_examples=25, deadline=None)
-@given(tiny_problem())
+@settings(max_examples=50, deadline=None)
+@given(st.sampled_from(CORRIDOR_MODELS).flatmap(tiny_problem))
 def test_em_without_priors_never_lowers_the_likelihood(problem):
+    """For linear corridors too: their hazard pooling is exact EM (pooling only the counts of
+    leaving and entering as lengths, without those of going on, lowers it on some)."""
     pomdp, params, traces = problem
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the monitor warns on any drop
@@ -122,8 +129,8 @@ def test_em_without_priors_never_lowers_the_likelihood(problem):
     assert fit.log_likelihood == pytest.approx(sum(log_likelihood(pomdp, fit.params, t) for t in traces))
 
 
-@settings(max_examples=25, deadline=None)
-@given(tiny_problem(), st.floats(0.0, 20.0))
+@settings(max_examples=50, deadline=None)
+@given(st.sampled_from(CORRIDOR_MODELS).flatmap(tiny_problem), st.floats(0.0, 20.0))
 def test_every_distribution_sums_to_one(problem, strength):
     pomdp, params, traces = problem
     priors = Priors(
@@ -131,7 +138,9 @@ def test_every_distribution_sums_to_one(problem, strength):
         sensor=strength * factory_sensor_model(),
         actuator=strength * factory_actuator_model(),
     )
-    new = m_step(pomdp, expected_counts(pomdp, params, traces), priors, params)
+    stats = expected_counts(pomdp, params, traces)
+    assert (stats.lengths >= 0).all()
+    new = m_step(pomdp, stats, priors, params)
     for pmf in new.lengths.values():
         assert pmf.sum() == pytest.approx(1.0) and (pmf >= 0).all()
     np.testing.assert_allclose(new.sensor.sum(axis=-1), 1.0)

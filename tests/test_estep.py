@@ -81,3 +81,22 @@ def test_plans_follow_the_budget():
     assert win.mode == "window" and win.block > 500
     with pytest.raises(ModelError, match="more than --memory-mb 5"):
         plan_e_step(10_000, 120_000, 10**6, 5, workers=2)
+
+
+def test_smoothing_in_blocks_equals_smoothing_in_memory(koenig96, koenig96_truth):
+    from pipeline.estep import smooth_blocks
+    from pipeline.inference import smooth
+
+    rng = np.random.default_rng(3)
+    trace = sample_traces(koenig96, koenig96_truth, rng, n_traces=1)[0].trace
+    bounds = {g.name: LengthBounds(2, 12) for g in koenig96.groups}
+    pomdp = compile_pomdp(koenig96, bounds)
+    params = initial_params(koenig96, bounds)
+    full = smooth(pomdp, params, trace).smoothed
+    got = np.full_like(full, np.nan)
+
+    def keep(first, gamma):
+        got[first : first + len(gamma)] = gamma
+
+    smooth_blocks(model_arrays(pomdp, params), trace, keep, block=13)
+    np.testing.assert_allclose(got, full, atol=1e-12)

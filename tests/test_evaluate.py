@@ -11,9 +11,9 @@ from pipeline.truth import load_truth
 
 
 def corridors(rows):
-    cols = {k: [] for k in ("corridor", "grp", "learned_length_m", "probability", "min_m", "max_m", "open_ended", "sketch_m")}
+    cols = {k: [] for k in ("run_id", "corridor", "grp", "learned_length_m", "probability", "min_m", "max_m", "open_ended", "sketch_m")}
     for name, grp, learned in rows:
-        for k, v in zip(cols, (name, grp, learned, 0.9, 2, 14, True, None)):
+        for k, v in zip(cols, ("r", name, grp, learned, 0.9, 2, 14, True, None)):
             cols[k].append(v)
     return make_table("corridors", cols)
 

@@ -16,7 +16,7 @@ from pipeline.model import (
     factory_actuator_model,
     factory_sensor_model,
 )
-from pipeline.pomdp import compile_pomdp
+from pipeline.pomdp import CORRIDOR_MODELS, compile_pomdp
 from pipeline.topomap import Heading
 from tests.conftest import tiny_map
 
@@ -37,6 +37,23 @@ def successors(pomdp, values, state, action):
 
 def node_state(pomdp, name, heading):
     return 4 * list(pomdp.topomap.nodes).index(name) + int(heading)
+
+
+def arrival_steps(pomdp, values, start, steps=40):
+    """Distribution of the number of forward actions from state `start` to the first node,
+    shape (steps,)."""
+    belief = {start: 1.0}
+    arrived = np.zeros(steps)
+    for step in range(1, steps):
+        nxt: dict[int, float] = {}
+        for s, p in belief.items():
+            for d, v in successors(pomdp, values, s, Action.FORWARD).items():
+                if pomdp.locations.node[d // 4] >= 0:
+                    arrived[step] += p * v
+                else:
+                    nxt[d] = nxt.get(d, 0.0) + p * v
+        belief = nxt
+    return arrived
 
 
 def test_exactly_l_forward_actions_cross_chain_l_both_ways():
@@ -101,17 +118,7 @@ def test_open_ended_chain_gives_the_geometric_tail(q):
     pmf = np.array([0.1, 0.2, 0.3, 0.4])
     values = pomdp.transition_values(params_for(pomdp, lengths={"c0": pmf}))
     # distribution of the number of forward steps from J0 to J1 (exact actions)
-    belief = {node_state(pomdp, "J0", Heading.E): 1.0}
-    arrived = np.zeros(40)
-    for step in range(1, 40):
-        nxt: dict[int, float] = {}
-        for s, p in belief.items():
-            for d, v in successors(pomdp, values, s, Action.FORWARD).items():
-                if pomdp.locations.node[d // 4] >= 0:
-                    arrived[step] += p * v
-                else:
-                    nxt[d] = nxt.get(d, 0.0) + p * v
-        belief = nxt
+    arrived = arrival_steps(pomdp, values, node_state(pomdp, "J0", Heading.E))
     for length in range(2, 5):
         assert arrived[length] == pytest.approx(pmf[length - 2])
     for length in range(5, 30):
@@ -130,6 +137,24 @@ def expected_size(topomap, bounds):
     return states, 2 * 4 * states + 4 * moves
 
 
+def expected_linear_size(topomap, bounds):
+    """The same for the linear model: a corridor has lmax - 1 cells; towards `to` one move
+    per cell below lmin - 1, leave and go on from there, and the last cell's exit (and
+    loop); towards `from` a branch per length and a move per cell (and the loop)."""
+    states = 4 * len(topomap.nodes)
+    moves = 0
+    for name in topomap.corridors:
+        b = bounds[topomap.group_of(name).name]
+        states += 4 * (b.lmax - 1)
+        loop = 1 if b.open_ended else 0
+        moves += (b.lmin - 1) + 2 * (b.lmax - b.lmin) + 1 + loop  # towards `to`
+        moves += b.n_chains + (b.lmax - 1) + loop  # towards `from`
+    return states, 2 * 4 * states + 4 * moves
+
+
+EXPECTED_SIZE = {"parallel": expected_size, "linear": expected_linear_size}
+
+
 def test_sizes_of_the_paper_experiment(koenig96):
     """21 corridors, lmin = 2, lmax = 14: the paper reports 6672 states, 80346 transitions."""
     bounds = {g.name: LengthBounds(2, 14) for g in koenig96.groups}
@@ -138,29 +163,32 @@ def test_sizes_of_the_paper_experiment(koenig96):
     assert (pomdp.n_states, pomdp.n_transitions) == (7712, 79336)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(
     lengths=st.lists(st.integers(1, 5), min_size=1, max_size=3),
     extra=st.integers(0, 3),
     open_ended=st.booleans(),
     seed=st.integers(0, 2**32 - 1),
+    model=st.sampled_from(CORRIDOR_MODELS),
+    concentration=st.sampled_from([1.0, 0.1]),  # 0.1: lengths of (nearly) no mass
 )
-def test_every_defined_row_is_a_distribution(lengths, extra, open_ended, seed):
+def test_every_defined_row_is_a_distribution(lengths, extra, open_ended, seed, model, concentration):
     rng = np.random.default_rng(seed)
     topomap = tiny_map(tuple(lengths))
     bounds = {}
     for i, lmin in enumerate(lengths):
         lmax = max(lmin + extra, 2 if open_ended else lmin)
         bounds[f"c{i}"] = LengthBounds(lmin, lmax, open_ended)
-    pomdp = compile_pomdp(topomap, bounds, q=float(rng.uniform(0.01, 0.99)))
+    pomdp = compile_pomdp(topomap, bounds, q=float(rng.uniform(0.01, 0.99)), corridor_model=model)
     params = ModelParams(
-        {g: rng.dirichlet(np.ones(b.n_chains)) for g, b in bounds.items()},
+        {g: rng.dirichlet(np.ones(b.n_chains) * concentration) for g, b in bounds.items()},
         rng.dirichlet(np.ones(5), size=(3, 3)),
         rng.dirichlet(np.ones(4), size=3),
     )
     values = pomdp.transition_values(params)
+    assert (values >= 0).all()
     sums = np.add.reduceat(values, pomdp.transitions.row_ptr[:-1]) if len(values) else []
     defined = np.diff(pomdp.transitions.row_ptr) > 0
     np.testing.assert_allclose(np.asarray(sums)[defined], 1.0, rtol=1e-12)
     assert (pomdp.transitions.dst < pomdp.n_states).all()
-    assert expected_size(topomap, bounds) == (pomdp.n_states, pomdp.n_transitions)
+    assert EXPECTED_SIZE[model](topomap, bounds) == (pomdp.n_states, pomdp.n_transitions)
