@@ -16,6 +16,7 @@ from typing import Annotated, Any, TypeVar
 
 import typer
 
+from pipeline.catalog import DEFAULT_CATALOG
 from pipeline.errors import GrowbwError
 from pipeline.grow_bw import GrowSettings, LearnSettings
 from pipeline.progress import Progress
@@ -61,6 +62,26 @@ def user_errors(func: F) -> F:
             raise typer.Exit(code=1) from None
 
     return wrapper  # type: ignore[return-value]
+
+
+CatalogOption = Annotated[
+    Path,
+    typer.Option(
+        "--catalog",
+        envvar="GROWBW_CATALOG",
+        help="DuckDB catalog to register the run in (views over every run's tables)",
+    ),
+]
+
+
+def register(catalog: Path, run_dir: Path) -> None:
+    """Register a run in the catalog; a busy or broken catalog is a warning, not a failure."""
+    from pipeline.catalog import register_runs
+
+    try:
+        register_runs(catalog, [run_dir])
+    except GrowbwError as err:
+        typer.echo(f"warning: the run was not registered: {err}", err=True)
 
 
 TopicOption = Annotated[
@@ -114,6 +135,7 @@ def learn(
     no_xy: Annotated[bool, typer.Option("--no-xy", help="ignore the map's sketch coordinates as a length guess")] = False,
     corridor_model: Annotated[str, typer.Option("--corridor-model", help="parallel (a chain per length, the paper's) or linear (states linear in the length, less exact)")] = "parallel",
     topic: TopicOption = None,
+    catalog: CatalogOption = DEFAULT_CATALOG,
 ) -> None:
     """Learn the map's lengths and the robot's models from logs or reports; write the tables into OUT."""
     from stages.learn import learn_inputs
@@ -145,6 +167,7 @@ def learn(
     )
     for warning in outcome.warnings:
         typer.echo(warning, err=True)
+    register(catalog, out)
     if outcome.result is None:
         typer.echo(f"{out}: up to date (run {outcome.run_id})")
     else:
@@ -212,11 +235,13 @@ def evaluate(
     run_dir: Annotated[Path, typer.Argument(exists=True, file_okay=False, help="a learned run's directory")],
     truth: Annotated[Path, typer.Option(exists=True, dir_okay=False, help="truth CSV corridor,length_m")],
     tolerance_m: Annotated[int, typer.Option("--tolerance-m", min=0, help="error allowed before a corridor counts as a mistake")] = 0,
+    catalog: CatalogOption = DEFAULT_CATALOG,
 ) -> None:
     """Count mistakes against the truth (paper, Table 1); write metrics.parquet."""
     from stages.evaluate import evaluate_run
 
     ev = evaluate_run(run_dir, truth, tolerance_m)
+    register(catalog, run_dir)
     typer.echo(f"{'corridor':<12} {'group':<20} {'learned':>7} {'true':>5} {'p':>5}")
     for s in ev.scores:
         mark = "  <- mistake" if ev.is_mistake(s) else ""
@@ -248,11 +273,25 @@ def sample(
 
 @app.command()
 @user_errors
+def plot(
+    run_dir: Annotated[Path, typer.Argument(exists=True, file_okay=False, help="a learned run's directory")],
+    truth: Annotated[Path | None, typer.Option(exists=True, dir_okay=False, help="mark mistakes against these lengths")] = None,
+) -> None:
+    """Draw a run: its map to the learned scale, length distributions, GROW-BW's bounds and
+    belief entropy (PNG and SVG in DIR/plots/), and write DIR/report.html."""
+    from stages.report import report_run
+
+    for path in report_run(run_dir, None, truth):
+        typer.echo(path)
+
+
+@app.command()
+@user_errors
 def query(
-    run_dir: Annotated[Path, typer.Argument(exists=True, file_okay=False, help="directory of tables")],
+    run_dir: Annotated[Path, typer.Argument(exists=True, help="a run's directory, a tree of runs, or a catalog file")],
     sql: Annotated[str, typer.Argument(help="SQL over views named after the tables")],
 ) -> None:
-    """Run DuckDB SQL over the Parquet tables of a directory, one view per table."""
+    """Run DuckDB SQL over the Parquet tables below a directory (or a catalog's views)."""
     from pipeline.catalog import query_directory
 
     typer.echo(query_directory(run_dir, sql))

@@ -144,6 +144,8 @@ class LearnResult:
     seconds: float
     steps: int
     traces: int
+    first_t_ns: int = 0
+    last_t_ns: int = 0
 
     @property
     def iterations(self) -> int:
@@ -437,4 +439,6 @@ def learn(
         seconds=time.perf_counter() - started,
         steps=sum(len(t) for t in traces),
         traces=len(traces),
+        first_t_ns=min((int(t.t_ns[0]) for t in traces if len(t)), default=0),
+        last_t_ns=max((int(t.t_ns[-1]) for t in traces if len(t)), default=0),
     )

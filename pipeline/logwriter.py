@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 import shutil
 from collections.abc import Iterable, Sequence
-from dataclasses import fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Protocol
@@ -193,6 +193,24 @@ class _Messages:
         )
 
 
+@dataclass(frozen=True)
+class Marker:
+    """A `visualization_msgs/Marker` in the plane: LINE_LIST (points in pairs), SPHERE_LIST
+    or TEXT_VIEW_FACING (at the first point); colour (r, g, b, a) in [0, 1]; scale in m."""
+
+    ns: str
+    id: int
+    kind: str
+    points: tuple[tuple[float, float], ...]
+    color: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    scale: float = 0.3
+    text: str = ""
+
+
+MARKER_TYPES = {"LINE_LIST": 5, "SPHERE_LIST": 7, "TEXT_VIEW_FACING": 9}
+MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
+
+
 class LogWriter:
     """Streams messages into a new log at `path` in format `fmt` (one of `FORMATS`).
 
@@ -355,6 +373,47 @@ class LogWriter:
             range=float(range_m),
         )
         self._write(topic, RANGE, t_ns, message)
+
+    def markers(
+        self, t_ns: int, markers: Iterable[Marker], topic: str = "/growbw/map", frame_id: str = "map"
+    ) -> None:
+        """A `visualization_msgs/MarkerArray`, which Foxglove and RViz draw as a scene."""
+        built = []
+        for m in markers:
+            if m.kind not in MARKER_TYPES:
+                msg = f"marker kind {m.kind!r} is not one of {', '.join(MARKER_TYPES)}"
+                raise ValueError(msg)
+            r, g, b, a = (float(v) for v in m.color)
+            color = self._messages.make("std_msgs/msg/ColorRGBA", r=r, g=g, b=b, a=a)
+            first = m.points[0] if m.points else (0.0, 0.0)
+            text = m.kind == "TEXT_VIEW_FACING"
+            position = self._messages.vector(*(first if text else (0.0, 0.0)), 0.0, "geometry_msgs/msg/Point")
+            pose = self._messages.make("geometry_msgs/msg/Pose", position=position, orientation=self._messages.rotation(0.0))
+            built.append(
+                self._messages.make(
+                    "visualization_msgs/msg/Marker",
+                    header=self._messages.header(t_ns, frame_id),
+                    ns=m.ns,
+                    id=int(m.id),
+                    type=MARKER_TYPES[m.kind],
+                    action=0,  # ADD
+                    pose=pose,
+                    scale=self._messages.vector(m.scale, m.scale, m.scale),
+                    color=color,
+                    lifetime=self._messages.make("builtin_interfaces/msg/Duration", sec=0, nanosec=0),
+                    frame_locked=False,
+                    points=[] if text else [self._messages.vector(x, y, 0.0, "geometry_msgs/msg/Point") for x, y in m.points],
+                    colors=[],
+                    texture_resource="",
+                    texture=self._messages.make("sensor_msgs/msg/CompressedImage", header=self._messages.header(t_ns, frame_id), format="", data=np.zeros(0, dtype=np.uint8)),
+                    uv_coordinates=[],
+                    text=m.text,
+                    mesh_resource="",
+                    mesh_file=self._messages.make("visualization_msgs/msg/MeshFile", filename="", data=np.zeros(0, dtype=np.uint8)),
+                    mesh_use_embedded_materials=False,
+                )
+            )
+        self._write(topic, MARKER_ARRAY, t_ns, self._messages.make(MARKER_ARRAY, markers=built))
 
     def static_transforms(self, t_ns: int, transforms: Iterable[TransformTuple], topic: str = TF_STATIC) -> None:
         """A `tf2_msgs/TFMessage` of planar transforms (parent, child, x_m, y_m, yaw_rad)."""

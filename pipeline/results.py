@@ -133,6 +133,8 @@ def runs_table(result: LearnResult, info: RunInfo) -> pa.Table:
             "seconds": [result.seconds],
             "steps": [result.steps],
             "traces": [result.traces],
+            "first_t_ns": [result.first_t_ns],
+            "last_t_ns": [result.last_t_ns],
             "peak_rss_mb": [info.peak_rss_mb],
             "e_step": [result.rounds[-1].plan.mode],
             "seed": [info.seed],

@@ -82,9 +82,20 @@ def make_table(name: str, columns: Mapping[str, Sequence[Any] | Any]) -> pa.Tabl
     return pa.Table.from_arrays(arrays, schema=schema)
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_FILE_MODE = 0o666 & ~_umask()
+"""What an ordinary new file gets (mkstemp's are private to their owner)."""
+
+
 def _temporary_beside(path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.fchmod(fd, _FILE_MODE)
     os.close(fd)
     return Path(tmp)
 

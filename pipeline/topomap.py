@@ -32,6 +32,7 @@ __all__ = [
     "parse_map",
     "read_yaml",
     "format_key_path",
+    "map_to_spec",
 ]
 
 
@@ -105,7 +106,7 @@ class TopoMap:
     nodes: Mapping[str, Node]
     corridors: Mapping[str, Corridor]
     groups: tuple[LengthGroup, ...]
-    source: str = "<map>"
+    source: str = field(default="<map>", compare=False)
     _group_of: Mapping[str, str] = field(default_factory=dict, repr=False, compare=False)
 
     def group_of(self, corridor: str) -> LengthGroup:
@@ -409,3 +410,25 @@ def _xy_length(start: Node, end: Node, heading: Heading) -> float | None:
     dx, dy = heading.unit
     along = (end.xy[0] - start.xy[0]) * dx + (end.xy[1] - start.xy[1]) * dy
     return along if along > 0 else None
+
+
+def map_to_spec(topomap: TopoMap) -> dict[str, Any]:
+    """The map as the mapping a person writes (parse_map of it gives the same map)."""
+    nodes: dict[str, Any] = {}
+    for name, node in topomap.nodes.items():
+        entry: dict[str, Any] = {}
+        if node.xy is not None:
+            entry["xy"] = list(node.xy)
+        if node.openings:
+            entry["openings"] = [h.name for h in sorted(node.openings)]
+        nodes[name] = entry
+    corridors: dict[str, Any] = {}
+    for name, c in topomap.corridors.items():
+        entry = {"from": c.start, "to": c.end, "heading": c.heading.name}
+        for key in ("min_m", "max_m", "sketch_m"):
+            if getattr(c, key) is not None:
+                entry[key] = getattr(c, key)
+        corridors[name] = entry
+    # every group, singletons too, so that the groups come back in the same order
+    groups = [list(g.corridors) for g in topomap.groups]
+    return {"name": topomap.name, "nodes": nodes, "corridors": corridors, "equal_length": groups}

@@ -11,7 +11,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from pipeline.errors import ReportsError
 from pipeline.grow_bw import LearnResult, LearnSettings, learn
@@ -29,11 +28,12 @@ from pipeline.results import (
     runs_table,
     sensor_model_table,
 )
-from pipeline.tables import make_table, table_schema, write_table
+from pipeline.tables import atomic_write_text, make_table, table_schema, write_table
 from pipeline.topomap import load_map
 from pipeline.traces import Trace, read_reports
 from stages.discretise import discretise_if_needed
 from stages.ingest import ingest_log
+from stages.report import report_run
 
 __all__ = ["LEARNED_TABLES", "LearnOutcome", "run_id_for", "learn_reports", "learn_inputs"]
 
@@ -87,13 +87,15 @@ def run_id_for(map_path: Path, input_digests: Sequence[str], settings: LearnSett
     return digest_strings([file_digest(map_path), *sorted(input_digests), repr(settings)])[:16]
 
 
+STAMP = "run_id"
+"""Written last into a run's directory: the run whose every output is in place."""
+
+
 def _up_to_date(out_dir: Path, run_id: str) -> bool:
     if not all((out_dir / f"{name}.parquet").exists() for name in LEARNED_TABLES):
         return False
-    try:
-        return pq.read_table(out_dir / "runs.parquet", columns=["run_id"])["run_id"].to_pylist() == [run_id]
-    except Exception:  # an unreadable table means: learn again
-        return False
+    stamp = out_dir / STAMP
+    return stamp.exists() and stamp.read_text().strip() == run_id
 
 
 def learn_reports(
@@ -132,8 +134,10 @@ def learn_reports(
     }
     for name, table in tables.items():
         write_table(table, out_dir / f"{name}.parquet")
-    # runs last: its run_id marks the directory as complete
     write_table(runs_table(result, info), out_dir / "runs.parquet")
+    report_run(out_dir, result)
+    # the stamp last: the directory is complete when it says this run
+    atomic_write_text(out_dir / STAMP, run_id + "\n")
     return LearnOutcome(run_id, out_dir, result, tables["usage"])
 
 

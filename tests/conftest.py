@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import zlib
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,15 @@ def tiny_map(lengths: tuple[int, ...] = (2,), openings: bool = True) -> TopoMap:
         f"c{i}": {"from": f"J{i}", "to": f"J{i + 1}", "heading": "E"} for i in range(len(lengths))
     }
     return parse_map({"name": "tiny", "nodes": nodes, "corridors": corridors}, source="tiny.yaml")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def private_catalog(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """Runs learned in tests register in a catalog of their own, not data/derived's."""
+    path = tmp_path_factory.mktemp("catalog") / "growbw.duckdb"
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("GROWBW_CATALOG", str(path))
+        yield path
 
 
 @pytest.fixture

@@ -1,0 +1,121 @@
+"""Pictures checked by what they contain (read back from the SVG); the exports round-trip."""
+
+from __future__ import annotations
+
+import json
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from typer.testing import CliRunner
+
+from pipeline.cli import app
+from pipeline.errors import ModelError
+from pipeline.export import load_model_json, model_document
+from pipeline.plots import learned_layout
+from pipeline.topomap import parse_map
+from tests.conftest import EXAMPLES
+
+MAP = EXAMPLES / "koenig96" / "map.yaml"
+TRUTH = EXAMPLES / "koenig96" / "truth.csv"
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    runner = CliRunner()
+    assert runner.invoke(app, ["sample", "--map", str(MAP), "--truth", str(TRUTH), "--out", str(out / "r.parquet"), "--seed", "8"]).exit_code == 0
+    r = runner.invoke(app, ["learn", str(out / "r.parquet"), "--map", str(MAP), "--out", str(out / "run")])
+    assert r.exit_code == 0, r.output
+    return out / "run"
+
+
+def svg_elements(path):
+    return {el.get("id"): el for el in ET.parse(path).iter() if el.get("id")}
+
+
+def marker_xy(group):
+    use = next(e for e in group.iter() if e.tag.endswith("use"))
+    return float(use.get("x")), float(use.get("y"))
+
+
+def test_the_map_is_drawn_to_the_learned_scale(run):
+    corridors = {r["corridor"]: r for r in pq.read_table(run / "corridors.parquet").to_pylist()}
+    svg = svg_elements(run / "plots" / "map.svg")
+    for name, row in corridors.items():
+        text = "".join(svg[f"label:{name}"].itertext()).strip()
+        assert text.startswith(f"{name} {row['learned_length_m']} m ({row['probability']:.2f})")
+    a1, b1, c1, a2 = (marker_xy(svg[f"node:{n}"]) for n in ("A1", "B1", "C1", "A2"))
+    along = (b1[0] - a1[0]) / (c1[0] - a1[0])  # c1 over c1 + c2, in picture units
+    expect = corridors["c1"]["learned_length_m"] / (corridors["c1"]["learned_length_m"] + corridors["c2"]["learned_length_m"])
+    assert along == pytest.approx(expect, abs=1e-3)
+    assert a2[0] == pytest.approx(a1[0]) and a2[1] < a1[1]  # north is up (SVG y grows down)
+
+
+def test_mistakes_are_marked_where_a_truth_is_given(run, tmp_path):
+    assert not [k for k in svg_elements(run / "plots" / "map.svg") if k.startswith("mistake:")]
+    truth = tmp_path / "truth.csv"
+    truth.write_text(TRUTH.read_text().replace("c2,12", "c2,13").replace("c5,12", "c5,13").replace("c9,12", "c9,13"))
+    r = CliRunner().invoke(app, ["plot", str(run), "--truth", str(truth)])
+    assert r.exit_code == 0, r.output
+    marked = {k.split(":")[1] for k in svg_elements(run / "plots" / "map.svg") if k.startswith("mistake:")}
+    from pipeline.truth import load_truth
+
+    true = load_truth(truth)
+    wrong = {r["corridor"] for r in pq.read_table(run / "corridors.parquet").to_pylist() if r["learned_length_m"] != true[r["corridor"]]}
+    assert {"c2", "c5", "c9"} <= wrong and marked == wrong
+    assert "true 13" in "".join(svg_elements(run / "plots" / "map.svg")["label:c2"].itertext())
+
+
+def test_the_other_pictures_and_the_report(run):
+    lengths = svg_elements(run / "plots" / "lengths.svg")
+    bars = pq.read_table(run / "corridor_lengths.parquet").to_pylist()
+    expected = {f"length:c2=c5=c9:{r['length_m']}" for r in bars if r["corridor"] == "c2"}
+    assert {k for k in lengths if k.startswith("length:c2=c5=c9:")} == expected
+    entropy = svg_elements(run / "plots" / "entropy.svg")
+    assert {k for k in entropy if k.startswith("entropy:")} == {f"entropy:koenig96-s8-{i}" for i in (1, 2)}
+    html = (run / "report.html").read_text()
+    assert html.count("<svg") == 4 and "c16" in html and "<table>" in html
+
+
+def test_least_squares_closes_a_loop_that_does_not(koenig96):
+    lengths = {c: 5.0 for c in koenig96.corridors}
+    xy = learned_layout(koenig96, lengths)
+    assert xy["A1"] == pytest.approx((0.0, 0.0), abs=1e-9)
+    exact = learned_layout(koenig96, {c: float(v) for c, v in zip(koenig96.corridors, [4, 12, 4, 3, 12, 4, 3, 3, 12, 4, 5, 7, 5, 7, 3, 11, 8, 7, 3, 8, 7])})
+    assert exact["E4"] == pytest.approx((24.0, 18.0))
+
+
+def test_the_model_json_round_trips(run, tmp_path):
+    loaded = load_model_json(run / "model.json")
+    doc = json.loads((run / "model.json").read_text())
+    again = model_document(loaded.pomdp, loaded.params)
+    assert json.loads(json.dumps(again)) == doc
+    row_ptr, dst, p = loaded.transition_matrix("turn_left")
+    assert len(row_ptr) == doc["states"]["count"] + 1
+    sums = np.add.reduceat(p, row_ptr[:-1][np.diff(row_ptr) > 0])
+    np.testing.assert_allclose(sums, 1.0)
+    bad = dict(doc)
+    bad["transitions"] = {**doc["transitions"], "forward": {**doc["transitions"]["forward"], "probability": [0.5] * len(doc["transitions"]["forward"]["dst"])}}
+    (tmp_path / "bad.json").write_text(json.dumps(bad))
+    with pytest.raises(ModelError, match="forward transitions do not match"):
+        load_model_json(tmp_path / "bad.json")
+    (tmp_path / "other.json").write_text('{"format": "something"}')
+    with pytest.raises(ModelError, match="not a growbw-pomdp document"):
+        load_model_json(tmp_path / "other.json")
+    assert parse_map(doc["map"]) == loaded.pomdp.topomap
+
+
+def test_the_foxglove_map(run):
+    with (run / "map.mcap").open("rb") as f:
+        messages = list(make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages())
+    (schema, channel, _, array), = messages
+    assert channel.topic == "/growbw/map" and schema.name == "visualization_msgs/msg/MarkerArray"
+    kinds = [m.ns for m in array.markers]
+    assert kinds.count("corridors") == 21 and kinds.count("nodes") == 1 and kinds.count("names") == 17
+    texts = {m.text.split()[0]: m.text for m in array.markers if m.ns == "lengths"}
+    corridors = {r["corridor"]: r for r in pq.read_table(run / "corridors.parquet").to_pylist()}
+    assert texts["c16"].startswith(f"c16 {corridors['c16']['learned_length_m']} m")
