@@ -273,6 +273,24 @@ def sample(
 
 @app.command()
 @user_errors
+def localize(
+    log: Annotated[Path, typer.Argument(help="a log (or a reports table) to localise")],
+    model: Annotated[Path, typer.Option("--model", exists=True, file_okay=False, help="a learned run's directory")],
+    out: Annotated[Path | None, typer.Option(help="where to write (default MODEL/localize/<log name>/)")] = None,
+    topic: TopicOption = None,
+    catalog: CatalogOption = DEFAULT_CATALOG,
+) -> None:
+    """Where was the robot, and how sure was it: online belief tracking and the decoded
+    (Viterbi) route of a log under a learned model, as Parquet and a picture."""
+    from stages.localize import localize_log
+
+    outcome = localize_log(log, model, out, parse_topics(topic), Progress())
+    register(catalog, outcome.out_dir)
+    typer.echo(outcome.summary())
+
+
+@app.command()
+@user_errors
 def plot(
     run_dir: Annotated[Path, typer.Argument(exists=True, file_okay=False, help="a learned run's directory")],
     truth: Annotated[Path | None, typer.Option(exists=True, dir_okay=False, help="mark mistakes against these lengths")] = None,

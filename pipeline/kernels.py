@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["forward_pass", "backward_pass"]
+__all__ = ["forward_pass", "backward_pass", "viterbi_pass"]
 
 
 @njit(cache=True, nogil=True, fastmath=False)
@@ -139,3 +139,53 @@ def backward_pass(
             beta_prev[s] = acc
         for s in range(n_states):
             beta[s] = beta_prev[s]
+
+
+@njit(cache=True, nogil=True, fastmath=False)
+def viterbi_pass(
+    row_ptr: np.ndarray,
+    dst: np.ndarray,
+    log_val: np.ndarray,
+    n_states: int,
+    actions: np.ndarray,
+    log_combo_lik: np.ndarray,
+    combo: np.ndarray,
+    delta: np.ndarray,
+    backpointer: np.ndarray,
+) -> int:
+    """Max-product messages of a block, in logs, with backpointers.
+
+    delta: shape (S,), the best log-probability of a path ending in each state before the
+    block (-inf where none), overwritten with the one after it (shifted so its maximum is
+    0); backpointer: shape (T, S), int32, the best predecessor of each state at each step
+    (-1 where unreachable). Returns -1, or the first step no state can explain.
+    """
+    n_steps = actions.shape[0]
+    new = np.empty(n_states)
+    for t in range(n_steps):
+        base = np.int64(actions[t]) * n_states
+        new[:] = -np.inf
+        bp = backpointer[t]
+        bp[:] = -1
+        for s in range(n_states):
+            d = delta[s]
+            if d == -np.inf:
+                continue
+            for j in range(row_ptr[base + s], row_ptr[base + s + 1]):
+                cand = d + log_val[j]
+                k = dst[j]
+                if cand > new[k]:
+                    new[k] = cand
+                    bp[k] = s
+        lik = log_combo_lik[t]
+        best = -np.inf
+        for s in range(n_states):
+            v = new[s] + lik[combo[s]]
+            new[s] = v
+            if v > best:
+                best = v
+        if best == -np.inf:
+            return t
+        for s in range(n_states):
+            delta[s] = new[s] - best
+    return -1

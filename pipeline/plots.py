@@ -33,6 +33,7 @@ __all__ = [
     "lengths_figure",
     "bounds_figure",
     "entropy_figure",
+    "localization_figure",
     "save_figure",
 ]
 
@@ -195,3 +196,23 @@ def save_figure(fig: Figure, stem: Path) -> list[Path]:
         out.append(path)
     plt.close(fig)
     return out
+
+
+def localization_figure(rows: Sequence[Mapping], title: str = "") -> Figure:
+    """A log localised: the places of the Viterbi route over the steps, and how unsure the
+    online belief was (entropy). `rows`: the `localization` table."""
+    steps = np.array([r["step"] for r in rows])
+    places = sorted({r["route_place"] for r in rows if r["route_place"] is not None})
+    y = {p: k for k, p in enumerate(places)}
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6), sharex=True, height_ratios=(2, 1))
+    route = np.array([y.get(r["route_place"], np.nan) for r in rows], dtype=float)
+    top.plot(steps, route, ".", ms=3, color="black")[0].set_gid("route")
+    top.set_yticks(range(len(places)), places, fontsize=6)
+    top.set_ylabel("place on the decoded route")
+    ent = np.array([np.nan if r["filter_entropy_bits"] is None else r["filter_entropy_bits"] for r in rows])
+    bottom.plot(steps, ent, lw=1)[0].set_gid("filter-entropy")
+    bottom.set_ylabel("online belief\nentropy (bits)")
+    bottom.set_xlabel("step")
+    top.set_title(title or "Localisation")
+    fig.tight_layout()
+    return fig

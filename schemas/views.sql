@@ -24,3 +24,5 @@ CREATE OR REPLACE VIEW posteriors AS SELECT * FROM read_parquet({files}, union_b
 CREATE OR REPLACE VIEW reports AS SELECT DISTINCT * FROM read_parquet({files}, union_by_name = true);
 -- view: logs
 CREATE OR REPLACE VIEW logs AS SELECT DISTINCT * FROM read_parquet({files}, union_by_name = true);
+-- view: localization
+CREATE OR REPLACE VIEW localization AS SELECT * FROM read_parquet({files}, union_by_name = true);
