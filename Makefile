@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed-stamp
 SEED   ?= 1
 ARGS   ?=
 
-.PHONY: setup test learn paper matrix bench clean help
+.PHONY: setup test learn paper matrix localization bench clean help
 
 help:
 	@echo "make setup                         create .venv with growbw installed"
@@ -14,6 +14,8 @@ help:
 	@echo "make test                          run the tests"
 	@echo "make paper                         the paper's Table 1 on the koenig96 example"
 	@echo "make matrix                        every example x sensor x container, simulated and learned"
+	@echo "make localization                  how the learned model helps localisation (held-out logs)"
+	@echo "make bench                         speed and memory against their targets (data/derived/bench.json)"
 
 $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
@@ -46,6 +48,17 @@ paper: $(STAMP)
 
 matrix: $(STAMP)
 	$(BIN)/python -m stages.matrix $(ARGS)
+
+localization: $(STAMP)
+	$(BIN)/python -m stages.localization $(ARGS)
+
+BENCH_STAMP := $(VENV)/.bench-stamp
+$(BENCH_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -c requirements.lock -e '.[bench]'
+	@touch $(BENCH_STAMP)
+
+bench: $(BENCH_STAMP)
+	$(BIN)/python -m stages.bench --json data/derived/bench.json $(ARGS)
 
 clean:
 	rm -rf $(VENV) .pytest_cache

@@ -2,7 +2,7 @@
 
 Forward-backward needs the forward messages of every step, T x S numbers: for a robot's
 shift (T ~ 30,000 steps) and a building's POMDP (S ~ 10,000 states) that is gigabytes.
-Three ways to run it, chosen per trace by `plan_e_step` from a memory budget:
+Three ways to run it (`plan_e_step` chooses from a memory budget, see there why):
 
 - `memory`: all forward messages of a trace in memory. Fastest: one pass each way.
 - `checkpoint`: exact in O(sqrt(T) S) memory. A first forward pass keeps the message at
@@ -83,11 +83,16 @@ def plan_e_step(
     workers: int | None = None,
     mode: str | None = None,
     overlap: int = 200,
+    max_window: int = 10_000,
 ) -> EStepPlan:
-    """The fastest plan that fits the budget (DEFAULT_MEMORY_MB if None): in memory if
-    every worker can hold its trace's messages, else exact checkpoints, else windows sized
-    to the budget; `mode` forces one (an error if it cannot fit).
+    """The plan for a budget (DEFAULT_MEMORY_MB if None); `mode` forces one, an error if
+    it cannot fit.
 
+    Chosen by measurement (koenig96 at lmax 14, 7,712 states, on 2 cores): in memory when
+    every worker can hold its trace's messages (exact; traces run in parallel); else
+    windows, which are exact to a relative 1e-6 in log-likelihood there, keep the memory
+    flat in the trace's length and run a long trace on every core: 1.9 s for a 30,000-step
+    E-step against 3.3 s with checkpoints. Checkpoints, exact, only when asked for.
     Per worker the E-step holds forward messages (8 S bytes a step) and one count per
     transition (8 bytes each); the model itself is shared.
     """
@@ -105,13 +110,13 @@ def plan_e_step(
             f"more than --memory-mb {memory_mb:g}"
         )
         raise ModelError(msg)
-    block = max(1, int(math.ceil(math.sqrt(max(longest, 1)))))
-    if mode in (None, "checkpoint") and (block + longest / block + 1) * row <= per_worker:
-        return EStepPlan("checkpoint", block, overlap, workers)
     if mode == "checkpoint":
+        block = max(1, int(math.ceil(math.sqrt(max(longest, 1)))))
         need = (block + longest / block + 1) * row * workers + fixed
-        raise ModelError(f"checkpoints need {need / 2**20:.0f} MiB, more than --memory-mb {memory_mb:g}")
-    window = int(per_worker / row) - 2 * overlap
+        if need > memory_mb * 2**20:
+            raise ModelError(f"checkpoints need {need / 2**20:.0f} MiB, more than --memory-mb {memory_mb:g}")
+        return EStepPlan("checkpoint", block, overlap, workers)
+    window = min(int(per_worker / row) - 2 * overlap, max_window)
     if window < max(overlap, 50):
         need = (2 * overlap + max(overlap, 50)) * row * workers + fixed
         msg = (

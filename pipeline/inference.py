@@ -168,18 +168,30 @@ def smooth(
     return Posterior(float(np.log(scale).sum()), alpha, gamma, scale)
 
 
-def unexplained_steps(pomdp: Pomdp, params: ModelParams, trace: Trace) -> tuple[int, int]:
+def unexplained_steps(
+    pomdp: Pomdp, params: ModelParams, trace: Trace, block: int = 1024
+) -> tuple[int, int]:
     """Steps of a trace no state can explain, and the pieces the rest falls into, filtering
-    as Baum-Welch does: after an unexplained step the start pose is unknown again."""
+    as Baum-Welch does (after an unexplained step the start pose is unknown again); in
+    O(block S) memory, whatever the trace's length."""
     arrays = model_arrays(pomdp, params)
-    start, dropped, pieces = 0, 0, 0
-    while start < len(trace):
-        piece = trace if start == 0 else trace.window(start, len(trace))
-        try:
-            _run_forward(arrays, piece, None)
-            return dropped, pieces + 1
-        except UnexplainedStep as err:
-            dropped += 1
-            pieces += err.step > 0
-            start += err.step + 1
+    uniform = np.full(arrays.n_states, 1.0 / arrays.n_states)
+    alpha, scale = np.empty((block, arrays.n_states)), np.empty(block)
+    belief, t, dropped, pieces, in_piece = uniform, 0, 0, 0, False
+    while t < len(trace):
+        b = min(block, len(trace) - t)
+        lik = observation_table(arrays.sensor, arrays.combo_classes, trace.reports[t : t + b])
+        failed = forward_pass(
+            arrays.row_ptr, arrays.dst, arrays.values, arrays.n_states,
+            trace.actions[t : t + b], lik, arrays.combo, belief, alpha[:b], scale[:b],
+        )
+        explained = b if failed < 0 else failed
+        if explained and not in_piece:
+            pieces, in_piece = pieces + 1, True
+        if failed < 0:
+            belief = alpha[b - 1].copy()
+            t += b
+        else:
+            dropped, in_piece, belief = dropped + 1, False, uniform
+            t += failed + 1
     return dropped, pieces

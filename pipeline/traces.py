@@ -114,18 +114,19 @@ def traces_to_table(traces: Sequence[Trace]) -> pa.Table:
 
 
 def _codes(column: pa.ChunkedArray, codes: dict[str, int], source: str, what: str) -> np.ndarray:
-    values = column.to_numpy(zero_copy_only=False)
-    out = np.full(len(values), NO_READING, dtype=np.int8)
-    for label, code in codes.items():
-        out[values == label] = code
-    bad = ~np.isin(values, list(codes)) & (values != None)  # noqa: E711 (object array)
+    """A string column's codes, computed in Arrow (no Python string per row); nulls are
+    NO_READING, except in the action column, which has none."""
+    labels = list(codes)
+    index = pc.index_in(column, value_set=pa.array(labels))
+    missing = pc.and_(pc.is_null(index), pc.is_valid(column))
     if what == "action":
-        bad |= values == None  # noqa: E711
-    if bad.any():
-        first = values[np.flatnonzero(bad)[0]]
-        msg = f"{source}: column {what}: {first!r} is not one of {', '.join(codes)}"
+        missing = pc.or_(missing, pc.is_null(column))
+    if pc.any(missing).as_py():
+        first = pc.filter(column, missing)[0].as_py()
+        msg = f"{source}: column {what}: {first!r} is not one of {', '.join(labels)}"
         raise ReportsError(msg)
-    return out
+    lookup = np.array([codes[label] for label in labels] + [NO_READING], dtype=np.int8)
+    return lookup[pc.fill_null(index, len(labels)).to_numpy(zero_copy_only=False)]
 
 
 class _Columns(NamedTuple):
@@ -151,10 +152,11 @@ def _split_by_log(table: pa.Table, source: str) -> dict[str, _Columns]:
         if "usable" in table.column_names
         else np.ones(table.num_rows, dtype=bool)
     )
-    log_ids = table["log_id"].to_numpy(zero_copy_only=False)
+    names = pc.unique(table["log_id"])
+    which = pc.index_in(table["log_id"], value_set=names).to_numpy(zero_copy_only=False)
     out = {}
-    for log_id in pc.unique(table["log_id"]).to_pylist():
-        rows = np.flatnonzero(log_ids == log_id)
+    for k, log_id in enumerate(names.to_pylist()):
+        rows = np.flatnonzero(which == k)
         out[str(log_id)] = _Columns(step[rows], actions[rows], reports[rows], t_ns[rows], usable[rows])
     return out
 

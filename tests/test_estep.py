@@ -73,12 +73,14 @@ def test_an_unexplained_step_is_left_out_in_every_mode(plan):
 
 def test_plans_follow_the_budget():
     assert plan_e_step(10_000, 120_000, 2_000, None).mode == "memory"
-    assert plan_e_step(10_000, 120_000, 20_000, None, workers=2).mode == "checkpoint"  # 2 GiB default
+    assert plan_e_step(10_000, 120_000, 20_000, None, workers=2).mode == "window"  # 2 GiB default
     assert plan_e_step(10_000, 120_000, 1_000, 2_000, workers=2).mode == "memory"
-    ck = plan_e_step(10_000, 120_000, 100_000, 300, workers=2)
+    ck = plan_e_step(10_000, 120_000, 100_000, 300, workers=2, mode="checkpoint")
     assert ck.mode == "checkpoint" and ck.block == 317
-    win = plan_e_step(10_000, 120_000, 10**6, 300, workers=2)
-    assert win.mode == "window" and win.block > 500
+    win, longer = (plan_e_step(10_000, 120_000, t, 300, workers=2) for t in (10**5, 10**6))
+    assert win.mode == "window" and win.block > 500 and longer == win  # memory set by the window
+    with pytest.raises(ModelError, match="checkpoints need"):
+        plan_e_step(10_000, 120_000, 10**6, 50, workers=2, mode="checkpoint")
     with pytest.raises(ModelError, match="more than --memory-mb 5"):
         plan_e_step(10_000, 120_000, 10**6, 5, workers=2)
 
