@@ -169,6 +169,8 @@ class BenchSizes:
     linear_window: int = 5_000
     base_coverage: int = 20
     """Corridor traversals of the sampled trace that longer traces tile."""
+    fleet_robots: int = 4
+    fleet_nights: int = 5
 
 
 FULL = BenchSizes()
@@ -181,6 +183,8 @@ QUICK = BenchSizes(
     paper_seeds=2,
     ingest_coverage=1,
     linear_steps=(10**3, 10**4, 10**5),
+    fleet_robots=2,
+    fleet_nights=2,
     base_coverage=10,
 )
 
@@ -806,7 +810,47 @@ def linear_cost(sizes: BenchSizes, progress: Progress) -> Measurement:
 
 # --- the run --------------------------------------------------------------------------------
 
-BENCHMARKS = ("estep-floor", "hmmlearn", "memory", "grow-vs-bw", "ingest", "linear")
+BENCHMARKS = ("estep-floor", "hmmlearn", "memory", "grow-vs-bw", "ingest", "linear", "fleet")
+
+
+# --- 7. the nightly fleet batch ---------------------------------------------------------------
+
+
+def fleet_nights(sizes: BenchSizes, workdir: Path, progress: Progress) -> Measurement:
+    """`growbw nightly` over robots x nights of the hospital example, on a local Dask
+    cluster of 1 and of 2 workers; and a night's learning cost as the history grows."""
+    from stages.nightly import nightly  # noqa: PLC0415
+    from stages.simulate import simulate_log  # noqa: PLC0415
+
+    out = Measurement("fleet", f"nightly batch, {sizes.fleet_robots} robots x {sizes.fleet_nights} nights")
+    ex = EXAMPLES / "hospital"
+    fleet = workdir / "fleet"
+    for r in range(sizes.fleet_robots):
+        for n in range(sizes.fleet_nights):
+            simulate_log(ex / "map.yaml", ex / "truth.csv", fleet / f"robot{r}" / f"2026-12-{n + 1:02d}" / "run.mcap",
+                         seed=1000 * r + n, coverage=1, sensor="laser", robot_seed=r)
+    shutil.copy(ex / "map.yaml", fleet / "map.yaml")
+    progress(f"fleet: {sizes.fleet_robots * sizes.fleet_nights} robot-nights simulated")
+    walls, learning = {}, {}
+    for workers in (1, 2):
+        catalog = workdir / f"fleet-{workers}" / "catalog.duckdb"
+        started = time.perf_counter()
+        nightly(fleet, "hospital", workspace=catalog.parent / "ws", catalog=catalog, workers=workers)
+        walls[workers] = time.perf_counter() - started
+        import duckdb  # noqa: PLC0415
+
+        with duckdb.connect(str(catalog), read_only=True) as con:
+            learning[workers] = [s for (s,) in con.execute("SELECT seconds FROM fleet_versions ORDER BY version").fetchall()]
+        progress(f"fleet: {workers} worker(s): {walls[workers]:.1f} s")
+    speedup = walls[1] / walls[2]
+    out.checks.append(Check("wall time, 1 worker / 2 workers", speedup, "x", ">= 1.7x", speedup >= 1.7))
+    out.checks.append(Check("  1 worker (s)", walls[1], "s", "", None))
+    out.checks.append(Check("  2 workers (s)", walls[2], "s", "", None))
+    nights = learning[2]
+    ratio = nights[-1] / nights[0]
+    out.checks.append(Check(f"learning night {len(nights)} / night 1 (2 workers)", ratio, "x", "about 1x (<= 1.5x)", ratio <= 1.5))
+    out.figures.update(wall_s=walls, night_learning_s=learning)
+    return out
 
 
 def machine_info() -> dict[str, Any]:
@@ -854,6 +898,7 @@ def run_benchmarks(
         "grow-vs-bw": lambda: grow_vs_bw(sizes, progress),
         "ingest": lambda: ingest_vs_anyreader(sizes, workdir, progress),
         "linear": lambda: linear_cost(sizes, progress),
+        "fleet": lambda: fleet_nights(sizes, workdir, progress),
     }
     results = []
     for name in names:

@@ -291,6 +291,31 @@ def localize(
 
 @app.command()
 @user_errors
+def nightly(
+    fleet: Annotated[Path, typer.Argument(help="FLEET/<robot>/<night>/<logs>")],
+    site: Annotated[str, typer.Option(help="the site (one building) these robots work in")],
+    map_path: Annotated[Path | None, typer.Option("--map", help="the site's map (default FLEET/map.yaml)")] = None,
+    out: Annotated[Path | None, typer.Option(help="workspace for derived data (default: beside the catalog, fleet/)")] = None,
+    scheduler: Annotated[str | None, typer.Option(help="an existing Dask scheduler, tcp://HOST:8786 (default: a local cluster)")] = None,
+    workers: Annotated[int | None, typer.Option(min=1, help="local cluster workers (default: every core)")] = None,
+    wait: Annotated[bool, typer.Option(help="wait for another nightly run on the catalog to finish instead of refusing")] = False,
+    max_m: Annotated[int | None, typer.Option("--max-m", min=2, help="cap on growth")] = None,
+    local: Annotated[bool, typer.Option(help="no Dask: every task in this process (small sites)")] = False,
+    catalog: CatalogOption = DEFAULT_CATALOG,
+) -> None:
+    """The fleet batch: new logs ingested and discretised, each new night learned from the
+    last night's model (a new model version), robots' sensor health checked."""
+    from stages.nightly import nightly as run_nightly
+
+    settings = LearnSettings(max_m=max_m)
+    outcome = run_nightly(
+        fleet, site, map_path, out, catalog, scheduler, workers, settings, Progress(), wait, not local
+    )
+    typer.echo(outcome.summary())
+
+
+@app.command()
+@user_errors
 def plot(
     run_dir: Annotated[Path, typer.Argument(exists=True, file_okay=False, help="a learned run's directory")],
     truth: Annotated[Path | None, typer.Option(exists=True, dir_okay=False, help="mark mistakes against these lengths")] = None,

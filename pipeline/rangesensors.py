@@ -89,6 +89,8 @@ class SonarRing:
     noise_fraction: float = 0.01
     period_ns: int = 40_000_000
     offset_ns: int = 7_000_000
+    dead: tuple[int, ...] = ()
+    """Transducers that have failed: they never hear an echo (always the maximum range)."""
 
     @property
     def mounts(self) -> tuple[Mount, ...]:
@@ -194,4 +196,6 @@ def sonar_ranges(
     crosstalk = rng.random(len(reading)) < ring.crosstalk_probability
     short = rng.uniform(ring.range_min_m, np.maximum(reading, ring.range_min_m))
     noisy = np.where(crosstalk, short, noisy)
+    if ring.dead:
+        noisy = np.where(np.isin(sonar, ring.dead), ring.range_max_m, noisy)
     return np.clip(noisy, ring.range_min_m, ring.range_max_m)

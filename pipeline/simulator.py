@@ -93,11 +93,14 @@ class Simulation:
     plan: tuple[Step, ...]
 
 
-def prepare(world: World, rng: np.random.Generator, settings: SimulationSettings) -> Simulation:
-    """Draw the robot's odometry errors, its start, a route covering every corridor
-    `settings.coverage` times, and the plan that drives it."""
+def prepare(
+    world: World, rng: np.random.Generator, settings: SimulationSettings, robot: RobotModel | None = None
+) -> Simulation:
+    """Draw the robot's odometry errors (unless a robot is given: the same machine on
+    another day), its start, a route covering every corridor `settings.coverage` times,
+    and the plan that drives it."""
     robot_rng, start_rng, route_rng, plan_rng = rng.spawn(4)
-    robot = draw_robot(robot_rng)
+    robot = robot if robot is not None else draw_robot(robot_rng)
     start = draw_start(world, start_rng)
     route = coverage_walk(
         world.topomap, start.first_node, route_rng, times=settings.coverage, lengths=world.lengths_m

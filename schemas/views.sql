@@ -26,3 +26,9 @@ CREATE OR REPLACE VIEW reports AS SELECT DISTINCT * FROM read_parquet({files}, u
 CREATE OR REPLACE VIEW logs AS SELECT DISTINCT * FROM read_parquet({files}, union_by_name = true);
 -- view: localization
 CREATE OR REPLACE VIEW localization AS SELECT * FROM read_parquet({files}, union_by_name = true);
+-- view: robot_sensor_model
+CREATE OR REPLACE VIEW robot_sensor_model AS SELECT * FROM read_parquet({files}, union_by_name = true);
+-- view: robot_actuator_model
+CREATE OR REPLACE VIEW robot_actuator_model AS SELECT * FROM read_parquet({files}, union_by_name = true);
+-- view: fleet_health
+CREATE OR REPLACE VIEW fleet_health AS SELECT * FROM read_parquet({files}, union_by_name = true);

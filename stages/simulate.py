@@ -19,6 +19,8 @@ import pyarrow as pa
 
 from pipeline.errors import GrowbwError
 from pipeline.logwriter import FORMATS, LogWriter
+from pipeline.rangesensors import SonarRing
+from pipeline.robot import draw_robot
 from pipeline.simulator import (
     SENSORS,
     Event,
@@ -172,9 +174,15 @@ def simulate_log(
     coverage: int = 1,
     sensor: str = "laser",
     fmt: str = "mcap",
+    robot_seed: int | None = None,
+    dead_sonars: tuple[int, ...] = (),
 ) -> SimulationSummary:
     """Simulate the robot driving every corridor `coverage` times from a random start;
-    write the log at `out_path` in container `fmt` and the true route beside it."""
+    write the log at `out_path` in container `fmt` and the true route beside it.
+
+    `robot_seed` draws the robot's odometry errors apart from the run's seed, so that one
+    machine can drive many runs (a fleet's robot, night after night); `dead_sonars` lists
+    transducers that have failed (they never hear an echo)."""
     started = time.perf_counter()
     _check_options(coverage, sensor, fmt)
     map_path, truth_path, out_path = Path(map_path), Path(truth_path), Path(out_path)
@@ -182,8 +190,9 @@ def simulate_log(
     truth = load_truth(truth_path, topomap)
     world_rng, plan_rng, run_rng = np.random.default_rng(seed).spawn(3)
     world = build_world(topomap, truth, world_rng, source=str(truth_path))
-    settings = SimulationSettings(coverage=coverage, sensor=sensor)
-    sim = prepare(world, plan_rng, settings)
+    settings = SimulationSettings(coverage=coverage, sensor=sensor, sonar=SonarRing(dead=tuple(dead_sonars)))
+    robot = draw_robot(np.random.default_rng(robot_seed)) if robot_seed is not None else None
+    sim = prepare(world, plan_rng, settings, robot)
     totals = _Totals()
     with LogWriter(out_path, fmt) as writer:
         chunks = totals.tap(run(sim, run_rng, settings))

@@ -1,0 +1,73 @@
+"""Scale-out on Dask (`dask.distributed`): a cluster of this machine's cores, or one that
+already runs (`tcp://HOST:8786`). The compiled model goes to every worker once per
+Baum-Welch call; each E-step task is one trace and returns its pooled counts, which are
+summed for the M-step. Workers share the file system with the driver (as on one machine,
+or a cluster over NFS): ingest tasks read logs and write Parquet where the driver looks.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator, Sequence
+
+from pipeline.baum_welch import SufficientStats
+from pipeline.errors import GrowbwError
+from pipeline.estep import EStepPlan, default_workers
+from pipeline.fleet import trace_stats
+from pipeline.model import ModelParams
+from pipeline.pomdp import Pomdp
+from pipeline.traces import Trace
+
+__all__ = ["DaskRunner", "dask_client"]
+
+
+class DaskRunner:
+    """The E-step's tasks on a Dask cluster."""
+
+    def __init__(self, client) -> None:  # noqa: ANN001 (distributed.Client)
+        self.client = client
+        self._pomdp: tuple[int, object] | None = None
+
+    def _model(self, pomdp: Pomdp) -> object:
+        if self._pomdp is None or self._pomdp[0] != id(pomdp):
+            self._pomdp = (id(pomdp), self.client.scatter(pomdp, broadcast=True, hash=False))
+        return self._pomdp[1]
+
+    def counts(
+        self, pomdp: Pomdp, tasks: Sequence[tuple[str, ModelParams, Trace]], plan: EStepPlan
+    ) -> list[SufficientStats]:
+        model = self._model(pomdp)
+        one_core = EStepPlan(plan.mode, plan.block, plan.overlap, 1)  # a task per core
+        futures = [
+            self.client.submit(trace_stats, model, params, trace, one_core, pure=False)
+            for _, params, trace in tasks
+        ]
+        return self.client.gather(futures)
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str | None = None, workers: int | None = None) -> Iterator[object]:
+    """A client of an existing scheduler, or of a local cluster of `workers` processes
+    (default: every core), closed on exit."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as err:
+            raise GrowbwError(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({err})") from err
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    cluster = LocalCluster(
+        n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
+        dashboard_address=None, host="127.0.0.1",
+    )
+    client = Client(cluster)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()

@@ -1,0 +1,144 @@
+"""The nightly fleet batch: incremental, idempotent, crash-safe, one run per catalog."""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import duckdb
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from pipeline.cli import app
+from stages.simulate import simulate_log
+from tests.conftest import EXAMPLES
+
+MAP = EXAMPLES / "koenig96" / "map.yaml"
+TRUTH = EXAMPLES / "koenig96" / "truth.csv"
+NIGHTS = ("2026-12-01", "2026-12-02")
+
+
+@pytest.fixture(scope="module")
+def fleet_logs(tmp_path_factory) -> Path:
+    """Two robots, two nights each, of the koenig96 building (sonar)."""
+    root = tmp_path_factory.mktemp("fleet") / "F"
+    shutil.copy(MAP, root.parent / "map.yaml")
+    for r, robot in enumerate(("r1", "r2")):
+        for n, night in enumerate(NIGHTS):
+            simulate_log(MAP, TRUTH, root / robot / night / "run.mcap", 10 * r + n, 1, "sonar", "mcap", robot_seed=r)
+    (root / "map.yaml").write_text(MAP.read_text())
+    return root
+
+
+@pytest.fixture(scope="module")
+def reference(fleet_logs, tmp_path_factory) -> dict:
+    """The state after one uninterrupted run."""
+    tmp = tmp_path_factory.mktemp("reference")
+    assert run_cli(fleet_logs, tmp).returncode == 0
+    return state(tmp)
+
+
+@pytest.fixture
+def fleet(fleet_logs, tmp_path) -> Path:
+    copy = tmp_path / "F"
+    shutil.copytree(fleet_logs, copy)
+    return copy
+
+
+def run_cli(fleet: Path, tmp: Path, *extra: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    """`growbw nightly` in a process of its own (so that it can be killed)."""
+    cmd = [sys.executable, "-m", "pipeline.cli", "nightly", str(fleet), "--site", "k96", "--out", str(tmp / "ws"),
+           "--catalog", str(tmp / "cat.duckdb"), "--local", *extra]
+    return subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, **(env or {})}, timeout=600)
+
+
+def state(tmp: Path) -> dict:
+    with duckdb.connect(str(tmp / "cat.duckdb"), read_only=True) as con:
+        logs = con.execute("SELECT robot, night, status, version FROM fleet_logs ORDER BY night, robot").fetchall()
+        versions = con.execute("SELECT version, night, logs, steps FROM fleet_versions ORDER BY version").fetchall()
+    tables = {}
+    for d in sorted((tmp / "ws" / "k96" / "versions").iterdir()):
+        if not d.name.startswith("."):
+            tables[d.name] = pq.read_table(d / "corridor_lengths.parquet").to_pylist()
+    return {"logs": logs, "versions": versions, "tables": tables}
+
+
+def test_two_nights_become_two_versions_and_a_rerun_changes_nothing(fleet, tmp_path, reference):
+    first = run_cli(fleet, tmp_path)
+    assert first.returncode == 0, first.stderr
+    assert "4 new log(s), 0 failed, 2 new model version(s)" in first.stdout
+    done = state(tmp_path)
+    assert done == reference  # deterministic
+    assert [v[:3] for v in done["versions"]] == [(1, NIGHTS[0], 2), (2, NIGHTS[1], 2)]
+    assert all(status == "learned" for _, _, status, _ in done["logs"])
+    mtimes = {p: p.stat().st_mtime_ns for p in (tmp_path / "ws").rglob("*") if p.is_file()}
+    again = run_cli(fleet, tmp_path)
+    assert again.returncode == 0 and "nothing new" in again.stdout
+    assert state(tmp_path) == done
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "ws").rglob("*") if p.is_file()} == mtimes
+
+
+def test_a_new_night_warm_starts_from_the_last_version(fleet, tmp_path):
+    assert run_cli(fleet, tmp_path).returncode == 0
+    third = "2026-12-03"
+    simulate_log(MAP, TRUTH, fleet / "r1" / third / "run.mcap", 77, 1, "sonar", "mcap", robot_seed=0)
+    r = run_cli(fleet, tmp_path)
+    assert r.returncode == 0 and "1 new log(s)" in r.stdout and "version 3" in r.stdout
+    s = state(tmp_path)
+    assert s["versions"][-1][:3] == (3, third, 1)
+    import json
+
+    v2 = json.loads(next((tmp_path / "ws" / "k96" / "versions").glob("0002-*/state.json")).read_text())
+    v3 = json.loads(next((tmp_path / "ws" / "k96" / "versions").glob("0003-*/state.json")).read_text())
+    group = next(iter(v2["posterior"]["lengths"]))
+    # the posterior grows by the new night's counts: the history is not learned again
+    assert sum(v3["posterior"]["lengths"][group]) > sum(v2["posterior"]["lengths"][group])
+
+
+def test_a_failing_log_is_recorded_and_the_others_go_on(fleet, tmp_path):
+    (fleet / "r2" / NIGHTS[0] / "broken.mcap").write_bytes(b"\x89MCAP0\r\n not really")
+    r = run_cli(fleet, tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "1 failed" in r.stdout and "broken.mcap" in r.stdout
+    with duckdb.connect(str(tmp_path / "cat.duckdb"), read_only=True) as con:
+        (error,) = con.execute("SELECT error FROM fleet_logs WHERE status = 'failed'").fetchone()
+    assert "broken.mcap" in error and "\n" not in error
+    assert len(state(tmp_path)["versions"]) == 2
+
+
+@pytest.mark.parametrize("point", ["registered", "prepared:2", "written", "committed"])
+def test_killed_at_any_point_a_rerun_finishes_with_nothing_lost_or_counted_twice(fleet, tmp_path, point, reference):
+    killed = run_cli(fleet, tmp_path, env={"GROWBW_KILL_AT": point})
+    assert killed.returncode == -9, (killed.returncode, killed.stderr)
+    again = run_cli(fleet, tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert state(tmp_path) == reference
+
+
+def test_a_second_run_on_the_same_catalog_refuses(fleet, tmp_path):
+    lock = tmp_path / "cat.duckdb.nightly.lock"
+    with lock.open("a+") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        f.write("pid 1 since noon\n")
+        f.flush()
+        r = run_cli(fleet, tmp_path)
+    assert r.returncode == 2
+    assert r.stderr.strip().endswith("another nightly run is working on this catalog (pid 1 since noon); try again later, or pass --wait")
+
+
+def test_on_a_real_dask_cluster_with_two_workers(fleet, tmp_path, reference):
+    from dask.distributed import Client, LocalCluster
+
+    from stages.nightly import nightly
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None) as cluster:
+        outcome = nightly(fleet, "k96", workspace=tmp_path / "ws", catalog=tmp_path / "cat.duckdb", scheduler=cluster.scheduler_address)
+        with Client(cluster) as client:
+            assert len(client.scheduler_info()["workers"]) == 2
+    assert [v for v, _, _ in outcome.versions] == [1, 2]
+    assert state(tmp_path)["tables"] == reference["tables"]
