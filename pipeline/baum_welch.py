@@ -29,10 +29,7 @@ from pipeline.estep import Counts, EStepPlan, e_step
 from pipeline.inference import model_arrays
 from pipeline.model import (
     N_ACTIONS,
-    N_CLASSES,
     N_OUTCOMES,
-    N_REPORTS,
-    N_SENSORS,
     ModelParams,
     Priors,
 )

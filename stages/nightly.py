@@ -25,7 +25,7 @@ import os
 import shutil
 import signal
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,7 +40,7 @@ from pipeline.fleet import FleetState, NightResult, Runner, learn_night, night_e
 from pipeline.grow_bw import LearnSettings
 from pipeline.hashing import tree_digest
 from pipeline.model import Action, Outcome, Report, Sensor, SensorClass
-from pipeline.results import exact_length_probabilities, peak_rss_mb
+from pipeline.results import exact_length_probabilities
 from pipeline.tables import atomic_replace, make_table, temporary_dir_beside, write_table
 from pipeline.topomap import TopoMap, load_map
 from pipeline.traces import Trace, read_reports

@@ -5,9 +5,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 
-from pipeline.discretise import DiscretiseSettings, Odometry, RayBatch, discretise
+from pipeline.discretise import Odometry, RayBatch, discretise
 from pipeline.model import Action, Report
 from pipeline.traces import NO_READING
 
@@ -115,7 +114,7 @@ def cast(px, py, angles, walls, max_range=8.0):
 
 def laser(odometry, every=2, beams=181, walls=WALLS):
     angles = np.linspace(-math.pi / 2, math.pi / 2, beams)
-    t, ox, oy, ang, rng, scan = [], [], [], [], [], []
+    t, ang, rng, scan = [], [], [], []
     for k in range(0, len(odometry), every):
         x, y, yaw = odometry.x_m[k], odometry.y_m[k], odometry.yaw_rad[k]
         r = cast(x, y, yaw + angles, walls)

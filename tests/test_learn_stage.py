@@ -36,7 +36,7 @@ def test_a_room_visit_is_left_out_and_reported(tmp_path, koenig96, koenig96_trut
     write_table(traces_to_table(traces), clean)
     write_table(traces_to_table([with_room_visit(traces[0], 40, rng), traces[1]]), visited)
     settings = LearnSettings()
-    a = learn_reports([clean], EXAMPLES / "koenig96" / "map.yaml", tmp_path / "a", settings)
+    learn_reports([clean], EXAMPLES / "koenig96" / "map.yaml", tmp_path / "a", settings)
     b = learn_reports([visited], EXAMPLES / "koenig96" / "map.yaml", tmp_path / "b", settings)
     assert learned_lengths(tmp_path / "b") == learned_lengths(tmp_path / "a")
     usage = {u["log_id"]: u for u in b.usage.to_pylist()}

@@ -12,9 +12,7 @@ from pathlib import Path
 import duckdb
 import pyarrow.parquet as pq
 import pytest
-from typer.testing import CliRunner
 
-from pipeline.cli import app
 from stages.simulate import simulate_log
 from tests.conftest import EXAMPLES
 
