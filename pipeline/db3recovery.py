@@ -23,8 +23,9 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from pipeline.errors import LogError
-from pipeline.logsource import Notes, RawMessage, normalize_type, one_line
+from pipeline.logsource import Notes, RawMessage, fast_reader_for, normalize_type, one_line
 from pipeline.logtypes import SQLITE_MAGIC, TopicInfo
+from pipeline.logwire import FastReader
 
 __all__ = ["Db3Source", "note_short_db3"]
 
@@ -175,6 +176,10 @@ def _message_columns(payload: bytes, with_data: bool = False) -> tuple[int, int,
     return ints[0], ints[1], blob
 
 
+_Decoders = tuple[Callable[[bytes], Any], FastReader | None]
+"""A topic's library decoder and its fast reader (None unless its type is standard)."""
+
+
 class Db3Source:
     """ROS 2 sqlite3 storage read without rosbags: by query when sqlite can, else page by page."""
 
@@ -209,20 +214,24 @@ class Db3Source:
     def check(self, topics: Collection[str]) -> None:
         """Nothing to check: the storage is CDR by definition."""
 
-    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
+    def messages(self, topics: Mapping[str, str]) -> Iterator[RawMessage]:
+        definitions = self._typestore.fielddefs
         for path in self._files:
             ids = {i: nt for i, nt in self._topic_ids[path].items() if nt[0] in topics}
-            decoders = {i: _cdr_deserializer(self._typestore, msgtype) for i, (_, msgtype) in ids.items()}
+            decoders = {
+                i: (_cdr_deserializer(self._typestore, t), fast_reader_for(topic, t, topics, "cdr", definitions))
+                for i, (topic, t) in ids.items()
+            }
             yield from self._file_messages(path, ids, decoders)
 
     def _file_messages(
-        self, path: Path, ids: Mapping[int, tuple[str, str]], decoders: Mapping[int, Callable[[bytes], Any]]
+        self, path: Path, ids: Mapping[int, tuple[str, str]], decoders: Mapping[int, _Decoders]
     ) -> Iterator[RawMessage]:
         count = 0
         try:
             for topic_id, t_ns, data in _db3_query(path, ids):
                 count += 1
-                yield RawMessage(ids[topic_id][0], t_ns, data, decoders[topic_id])
+                yield RawMessage(ids[topic_id][0], t_ns, data, *decoders[topic_id])
             return
         except sqlite3.DatabaseError as err:
             if count:
@@ -232,11 +241,7 @@ class Db3Source:
         yield from self._salvage(path, ids, decoders, reason)
 
     def _salvage(
-        self,
-        path: Path,
-        ids: Mapping[int, tuple[str, str]],
-        decoders: Mapping[int, Callable[[bytes], Any]],
-        reason: str,
+        self, path: Path, ids: Mapping[int, tuple[str, str]], decoders: Mapping[int, _Decoders], reason: str
     ) -> Iterator[RawMessage]:
         pages = _Db3Pages(path)
         try:
@@ -247,7 +252,7 @@ class Db3Source:
                 if data is None:
                     lost += 1
                     continue
-                yield RawMessage(ids[row.topic_id][0], row.timestamp, data, decoders[row.topic_id])
+                yield RawMessage(ids[row.topic_id][0], row.timestamp, data, *decoders[row.topic_id])
         finally:
             pages.close()
         self._notes.cut(

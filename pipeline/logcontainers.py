@@ -1,8 +1,8 @@
 """Which container a log is, and the source that reads it: rosbags first, our own readers after.
 
 `detect_container` goes by bytes, not names: the magic of a file, or a directory's
-metadata.yaml (its storage identifier) or storage files. `open_source` then picks the
-backend, in order of preference:
+metadata.yaml (its storage identifier) or storage files. `open_source` detects it too (one
+reading of metadata.yaml serves both) and picks the backend, in order of preference:
 
 | container   | first                         | when that cannot open the log                |
 |-------------|-------------------------------|----------------------------------------------|
@@ -38,12 +38,21 @@ __all__ = ["detect_container", "open_source"]
 
 def detect_container(path: Path | str) -> str:
     """Which container a path is (one of `CONTAINERS`), from its bytes; LogError if none."""
-    path = Path(path)
+    return _detect(Path(path))[0]
+
+
+def _detect(path: Path) -> tuple[str, dict[str, Any] | None]:
+    """The container of `path` and, for a ROS 2 bag directory, its metadata (None if it has none)."""
     if not path.exists():
         msg = f"{path}: no such file or directory"
         raise LogError(msg)
     if path.is_dir():
-        return _directory_container(path)
+        meta = _read_metadata(path)
+        return _directory_container(path, meta), meta
+    return _file_container(path), None
+
+
+def _file_container(path: Path) -> str:
     try:
         with path.open("rb") as f:
             magic = f.read(16)
@@ -62,8 +71,7 @@ def detect_container(path: Path | str) -> str:
     raise LogError(msg)
 
 
-def _directory_container(path: Path) -> str:
-    meta = _read_metadata(path)
+def _directory_container(path: Path, meta: Mapping[str, Any] | None) -> str:
     if meta is not None:
         storage = str(meta.get("storage_identifier", ""))
         if storage in ("mcap", "sqlite3"):
@@ -95,16 +103,17 @@ def _read_metadata(path: Path) -> dict[str, Any] | None:
     return info
 
 
-def open_source(path: Path, container: str, notes: Notes) -> Source:
-    """The source that reads `path`, a log of `container` (as `detect_container` found it).
+def open_source(path: Path, notes: Notes) -> Source:
+    """The source that reads `path`, of the container `detect_container` finds.
 
     Raises LogError or OSError; what was odd about the log so far is in `notes`.
     """
+    container, meta = _detect(path)
     if container == "mcap":
         return McapSource([path], "mcap", notes)
     if container == "ros1":
         return _open_ros1(path, notes)
-    return _open_ros2(path, container, notes)
+    return _open_ros2(path, container, meta, notes)
 
 
 def _open_ros1(path: Path, notes: Notes) -> Source:
@@ -116,8 +125,7 @@ def _open_ros1(path: Path, notes: Notes) -> Source:
     return Ros1ScanSource(path, notes)
 
 
-def _open_ros2(path: Path, container: str, notes: Notes) -> Source:
-    meta = _read_metadata(path)
+def _open_ros2(path: Path, container: str, meta: Mapping[str, Any] | None, notes: Notes) -> Source:
     typestore = _distro_typestore(meta)
     if container == "ros2-db3":
         note_short_db3(_storage_files(path, meta, ".db3"), notes)

@@ -18,12 +18,15 @@ sqlite3 file page by page, a ROS 1 bag record by record), never all at once.
 Every time is an int of nanoseconds (`t_ns`): the header stamp, or the log time where the
 stamp is zero. Every user error is a `LogError` whose message is one line naming the file.
 
-This module is the public API: opening, choosing the topics, converting messages to
-records, and the sensor mounts. The rest is one module per concept, none importing this one:
+This module is the public API: opening, choosing the topics, streaming the records (one by
+one, or as Arrow columns for ingest), and the sensor mounts. The rest is one module per
+concept, none importing this one:
 
 | module                   | what                                                          |
 |--------------------------|---------------------------------------------------------------|
 | `pipeline.logtypes`      | well-known names and the record types (re-exported here)      |
+| `pipeline.logconvert`    | messages to rows, then to records or to columns in batches    |
+| `pipeline.logwire`       | the rows of the usual messages read straight from their bytes |
 | `pipeline.logsource`     | the backend contract: raw messages, damage notes              |
 | `pipeline.logcontainers` | detecting the container, choosing the backend and fallbacks   |
 | `pipeline.rosbagsource`  | rosbags' AnyReader, the first choice for bags                 |
@@ -36,17 +39,15 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Callable, Collection, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Collection, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from itertools import groupby
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-import numpy as np
-
 from pipeline.errors import LogError
 from pipeline.logcontainers import detect_container, open_source
+from pipeline.logconvert import COLUMN_KINDS, RecordColumns, Row, column_builder, record_of, row_of
 from pipeline.logsource import Notes, RawMessage, Source, one_line
 from pipeline.logtypes import (
     BASE_FRAME,
@@ -83,6 +84,7 @@ __all__ = [
     "StaticTransforms",
     "Record",
     "LogMessage",
+    "RecordColumns",
     "TopicInfo",
     "TopicOverride",
     "Selection",
@@ -214,92 +216,48 @@ def _counts(topics: Mapping[str, TopicInfo], names: Iterable[str]) -> str:
     return ", ".join(f"{n}: {topics[n].count} messages" for n in names)
 
 
-# --------------------------------------------------------------------------- conversion
+# --------------------------------------------------------------------------- order
 
 
-def _stamp_ns(header: Any) -> int:
-    return int(header.stamp.sec) * 10**9 + int(header.stamp.nanosec)
-
-
-def _yaw(q: Any) -> float:
-    """Heading of a quaternion, counter-clockwise about +z (ZYX Euler yaw)."""
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
-def _odometry(msg: Any) -> tuple[OdometrySample, int]:
-    pose, twist = msg.pose.pose, msg.twist.twist
-    record = OdometrySample(
-        x_m=float(pose.position.x),
-        y_m=float(pose.position.y),
-        yaw_rad=_yaw(pose.orientation),
-        vx_mps=float(twist.linear.x),
-        wz_radps=float(twist.angular.z),
-        frame_id=str(msg.header.frame_id),
-        child_frame_id=str(msg.child_frame_id),
-    )
-    return record, _stamp_ns(msg.header)
-
-
-def _laser(msg: Any) -> tuple[LaserScanRecord, int]:
-    record = LaserScanRecord(
-        frame_id=str(msg.header.frame_id),
-        angle_min_rad=float(msg.angle_min),
-        angle_increment_rad=float(msg.angle_increment),
-        range_min_m=float(msg.range_min),
-        range_max_m=float(msg.range_max),
-        ranges_m=np.array(msg.ranges, dtype=np.float32),
-    )
-    return record, _stamp_ns(msg.header)
-
-
-def _range(msg: Any) -> tuple[RangeRecord, int]:
-    record = RangeRecord(  # Range.variance (Iron on) is not needed, so never read
-        frame_id=str(msg.header.frame_id),
-        range_m=float(msg.range),
-        min_range_m=float(msg.min_range),
-        max_range_m=float(msg.max_range),
-        field_of_view_rad=float(msg.field_of_view),
-    )
-    return record, _stamp_ns(msg.header)
-
-
-def _static_transforms(msg: Any) -> tuple[StaticTransforms, int]:
-    transforms = tuple(
-        Transform(
-            parent_frame=str(t.header.frame_id),
-            child_frame=str(t.child_frame_id),
-            x_m=float(t.transform.translation.x),
-            y_m=float(t.transform.translation.y),
-            yaw_rad=_yaw(t.transform.rotation),
-        )
-        for t in msg.transforms
-    )
-    stamp = _stamp_ns(msg.transforms[0].header) if msg.transforms else 0
-    return StaticTransforms(transforms), stamp
-
-
-_CONVERTERS: dict[str, Callable[[Any], tuple[Record, int]]] = {
-    ODOMETRY: _odometry,
-    LASER_SCAN: _laser,
-    RANGE: _range,
-    TF_MESSAGE: _static_transforms,
-}
+def _topic(raw: RawMessage) -> str:
+    return raw.topic
 
 
 def _tie_sorted(raw: Iterable[RawMessage]) -> Iterator[RawMessage]:
-    """Messages of equal log time ordered by topic, so every container gives one order."""
-    for _, group in groupby(raw, key=lambda r: r.log_time_ns):
-        yield from sorted(group, key=lambda r: r.topic)
+    """Messages of equal log time ordered by topic, so every container gives one order.
+
+    Holds back one message (or the run of messages sharing its log time) at a time."""
+    held: RawMessage | None = None
+    ties: list[RawMessage] | None = None
+    for message in raw:
+        if held is not None and message.log_time_ns == held.log_time_ns:
+            if ties is None:
+                ties = [held]
+            ties.append(message)
+            continue
+        if ties is not None:
+            ties.sort(key=_topic)
+            yield from ties
+            ties = None
+        elif held is not None:
+            yield held
+        held = message
+    if ties is not None:
+        ties.sort(key=_topic)
+        yield from ties
+    elif held is not None:
+        yield held
 
 
 # --------------------------------------------------------------------------- the reader
 
 
 class LogReader:
-    """An open log: its container, topics and selection; `messages()` streams its records.
+    """An open log: its container, topics and selection; `messages()` streams its records,
+    `columns()` the same records in batches of columns.
 
     `warnings` and `truncated` describe what was odd about the log; they are complete once
-    `messages()` has been read to the end.
+    `messages()` or `columns()` has been read to the end.
     """
 
     def __init__(
@@ -331,23 +289,53 @@ class LogReader:
 
     def messages(self) -> Iterator[LogMessage]:
         """The selected topics' messages as records, in time order; undecodable ones skipped."""
+        for topic, msgtype, t_ns, row in self._rows():
+            yield LogMessage(topic, t_ns, record_of(msgtype, row))
+
+    def columns(self, batch_rows: Mapping[str, int]) -> Iterator[RecordColumns | LogMessage]:
+        """The records of `messages()` as columns: the odometry, laser or sonar records of
+        one type come as a `RecordColumns` of `batch_rows[type]` rows (message type ->
+        rows) as soon as that many are read, the rest at the end; static transforms, few,
+        come as `LogMessage`s. Each type's rows are in time order."""
+        kinds = set(self.selection.kinds().values())
+        builders = {t: column_builder(t) for t in COLUMN_KINDS if t in kinds}
+        limits = {t: max(1, int(batch_rows[t])) for t in builders}
+        for topic, msgtype, t_ns, row in self._rows():
+            builder = builders.get(msgtype)
+            if builder is None:
+                yield LogMessage(topic, t_ns, record_of(msgtype, row))
+            elif builder.add(topic, t_ns, row) >= limits[msgtype]:
+                yield builder.take()
+        for builder in builders.values():
+            if builder.rows:
+                yield builder.take()
+
+    def _rows(self) -> Iterator[tuple[str, str, int, Row]]:
+        """(topic, message type, t_ns, row) of each selected message that reads, in time
+        order; counts those that do not and the stamps that go back, for `warnings`.
+
+        A row is read straight from the bytes where the source has a fast reader and it
+        accepts them, else from the message the library decodes."""
         kinds = self.selection.kinds()
         failed = Counter[str]()
         backwards = Counter[str]()
         last: dict[str, int] = {}
-        for raw in _tie_sorted(self._source.messages(kinds)):
-            try:
-                msg = raw.decode(raw.data)
-            except Exception:  # noqa: BLE001 - a damaged message is skipped and counted
-                failed[raw.topic] += 1
-                continue
-            record, stamp_ns = _CONVERTERS[kinds[raw.topic]](msg)
-            t_ns = stamp_ns or raw.log_time_ns
-            if t_ns < last.get(raw.topic, t_ns):
-                backwards[raw.topic] += 1
-            last[raw.topic] = t_ns
+        for topic, log_time_ns, data, decode, fast in _tie_sorted(self._source.messages(kinds)):
+            msgtype = kinds[topic]
+            row = fast(data) if fast is not None else None
+            if row is None:
+                try:
+                    msg = decode(data)
+                except Exception:  # noqa: BLE001 - a damaged message is skipped and counted
+                    failed[topic] += 1
+                    continue
+                row = row_of(msgtype, msg)
+            t_ns = row[0] or log_time_ns
+            if t_ns < last.get(topic, t_ns):
+                backwards[topic] += 1
+            last[topic] = t_ns
             self.messages_read += 1
-            yield LogMessage(raw.topic, t_ns, record)
+            yield topic, msgtype, t_ns, row
         self._notes.warnings.extend(f"{n} messages on {t} could not be decoded, skipped" for t, n in failed.items())
         self._notes.warnings.extend(f"{n} stamps on {t} go back in time" for t, n in backwards.items())
 
@@ -370,10 +358,9 @@ def open_log(path: Path | str, topics: TopicOverride | None = None) -> LogReader
     `topics` overrides the choice by type: `{"odometry": "/wheel_odom", "range": ["/scan"]}`.
     """
     path = Path(path)
-    container = detect_container(path)
     notes = Notes()
     try:
-        source = open_source(path, container, notes)
+        source = open_source(path, notes)
     except (OSError, LogError) as err:
         raise _explained(path, err, notes) from err
     try:

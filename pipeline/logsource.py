@@ -17,8 +17,9 @@ from typing import Any, NamedTuple, Protocol
 from rosbags.typesys.msg import normalize_msgtype
 
 from pipeline.logtypes import TopicInfo
+from pipeline.logwire import FastReader, fast_reader
 
-__all__ = ["Notes", "RawMessage", "Source", "guarded", "one_line", "merge_topics", "normalize_type"]
+__all__ = ["Notes", "RawMessage", "Source", "guarded", "one_line", "merge_topics", "normalize_type", "fast_reader_for"]
 
 
 @dataclass
@@ -34,16 +35,24 @@ class Notes:
 
 
 class RawMessage(NamedTuple):
-    """A message as a source yields it: not decoded yet, so that a bad one can be skipped."""
+    """A message as a source yields it: not decoded yet, so that a bad one can be skipped.
+
+    `decode` is the library's decoder of its connection; `fast`, where the connection's type
+    is a standard one, reads its row straight from the bytes (`pipeline.logwire`), or None.
+    """
 
     topic: str
     log_time_ns: int
     data: bytes
     decode: Callable[[bytes], Any]
+    fast: FastReader | None = None
 
 
 class Source(Protocol):
-    """A container backend: its topics, and its raw messages of some topics, in time order."""
+    """A container backend: its topics, and its raw messages of some topics, in time order.
+
+    `messages` takes the selected topics with their message types (topic -> type).
+    """
 
     container: str
 
@@ -51,7 +60,7 @@ class Source(Protocol):
 
     def check(self, topics: Collection[str]) -> None: ...
 
-    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]: ...
+    def messages(self, topics: Mapping[str, str]) -> Iterator[RawMessage]: ...
 
     def close(self) -> None: ...
 
@@ -92,3 +101,12 @@ def merge_topics(parts: Iterable[Mapping[str, TopicInfo]]) -> dict[str, TopicInf
 def normalize_type(name: str) -> str:
     """A message type in ROS 2 style (`pkg/msg/Name`); ROS 1's `pkg/Name` is converted."""
     return normalize_msgtype(name) if name.count("/") == 1 else name
+
+
+def fast_reader_for(
+    topic: str, msgtype: str, topics: Mapping[str, str], encoding: str, definitions: Mapping[str, Any]
+) -> FastReader | None:
+    """The fast reader of a connection of `topic` carrying `msgtype` (`definitions` by type
+    name, as rosbags parses them), if it is the type selected for the topic and standard."""
+    msgtype = normalize_type(msgtype)
+    return fast_reader(msgtype, encoding, definitions) if topics.get(topic) == msgtype else None

@@ -8,7 +8,8 @@ strict file whose short reads raise, so a record cut mid-way is never half-parse
 messages before the cut are kept and the cut is noted once.
 
 Only ROS 2 logs are accepted (CDR messages, `ros2msg` schemas), decoded with
-`mcap_ros2.decoder.DecoderFactory`, one decoder per channel.
+`mcap_ros2.decoder.DecoderFactory`, one decoder per channel; a channel whose schema is a
+standard Odometry, LaserScan or Range also gets a fast reader (`pipeline.logwire`).
 """
 
 from __future__ import annotations
@@ -23,10 +24,12 @@ from mcap.records import Channel, Footer, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.summary import Summary
 from mcap_ros2.decoder import DecoderFactory
+from rosbags.typesys import get_types_from_msg
 
 from pipeline.errors import LogError
-from pipeline.logsource import Notes, RawMessage, guarded, merge_topics, normalize_type, one_line
+from pipeline.logsource import Notes, RawMessage, fast_reader_for, guarded, merge_topics, normalize_type, one_line
 from pipeline.logtypes import TopicInfo
+from pipeline.logwire import FastReader
 
 __all__ = ["McapSource"]
 
@@ -79,7 +82,7 @@ class _McapFile:
         self._factory = DecoderFactory()  # one per file: it caches decoders by schema id
         self._f: BinaryIO = path.open("rb")
         self.summary = _mcap_summary(self._f)
-        self._decoders: dict[int, Callable[[bytes], Any]] = {}
+        self._decoders: dict[int, tuple[Callable[[bytes], Any], FastReader | None]] = {}
         self._foreign: dict[str, str] = {}
         self._cut_noted = False
 
@@ -127,36 +130,48 @@ class _McapFile:
         self._f.seek(0)
         return StreamReader(_StrictStream(self._f), record_size_limit=1 << 30).records  # type: ignore[arg-type]
 
-    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
+    def messages(self, topics: Mapping[str, str]) -> Iterator[RawMessage]:
         raw = self._indexed(topics) if self.summary is not None else self._stream(topics)
         yield from guarded(raw, None if self._cut_noted else self._notes, self.path.name)
 
-    def _indexed(self, topics: Collection[str]) -> Iterator[RawMessage]:
+    def _indexed(self, topics: Mapping[str, str]) -> Iterator[RawMessage]:
         """By the chunk indexes, in log time order, one chunk in memory at a time."""
         self._f.seek(0)
         reader = SeekingReader(self._f)
         for schema, channel, message in reader.iter_messages(topics=list(topics), log_time_order=True):
-            yield self._raw(schema, channel, message)
+            yield self._raw(schema, channel, message, topics)
 
-    def _stream(self, topics: Collection[str]) -> Iterator[RawMessage]:
+    def _stream(self, topics: Mapping[str, str]) -> Iterator[RawMessage]:
         """Record by record (no summary: unfinished or cut); raises where the file is cut."""
         schemas: dict[int, Schema] = {}
         channels: dict[int, Channel] = {}
         for message in _messages_of(self._records(), schemas, channels):
             channel = channels[message.channel_id]
             if channel.topic in topics:
-                yield self._raw(schemas.get(channel.schema_id), channel, message)
+                yield self._raw(schemas.get(channel.schema_id), channel, message, topics)
 
-    def _raw(self, schema: Schema | None, channel: Channel, message: Message) -> RawMessage:
-        """The message with its channel's decoder (made once per channel, then cached)."""
-        decode = self._decoders.get(channel.id)
-        if decode is None:
+    def _raw(self, schema: Schema | None, channel: Channel, message: Message, topics: Mapping[str, str]) -> RawMessage:
+        """The message with its channel's decoders (made once per channel, then cached)."""
+        decoders = self._decoders.get(channel.id)
+        if decoders is None:
             decode = self._factory.decoder_for(channel.message_encoding, schema)
             if decode is None:
                 msg = f"no ROS 2 decoder for topic {channel.topic}"
                 raise ValueError(msg)
-            self._decoders[channel.id] = decode
-        return RawMessage(channel.topic, message.log_time, message.data, decode)
+            decoders = self._decoders[channel.id] = (decode, _fast_reader(schema, channel, topics))
+        return RawMessage(channel.topic, message.log_time, message.data, *decoders)
+
+
+def _fast_reader(schema: Schema | None, channel: Channel, topics: Mapping[str, str]) -> FastReader | None:
+    """The fast reader of a channel whose ros2msg schema is a standard message definition."""
+    if schema is None or schema.encoding != "ros2msg" or channel.message_encoding != "cdr":
+        return None
+    msgtype = normalize_type(schema.name)
+    try:
+        definitions = get_types_from_msg(schema.data.decode(), msgtype)
+    except Exception:  # noqa: BLE001 - a schema rosbags cannot parse is only decoded by mcap_ros2
+        return None
+    return fast_reader_for(channel.topic, msgtype, topics, "cdr", definitions)
 
 
 class McapSource:
@@ -179,7 +194,7 @@ class McapSource:
         for f in self._files:
             f.check(topics)
 
-    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
+    def messages(self, topics: Mapping[str, str]) -> Iterator[RawMessage]:
         for f in self._files:
             yield from f.messages(topics)
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import bz2
 import struct
 from collections import Counter
-from collections.abc import Callable, Collection, Iterator
+from collections.abc import Callable, Collection, Iterator, Mapping
 from io import BytesIO
 from pathlib import Path
 from typing import Any, BinaryIO, NamedTuple
@@ -25,7 +25,7 @@ from rosbags.typesys.msg import normalize_msgtype
 from rosbags.typesys.store import Typestore
 
 from pipeline.errors import LogError
-from pipeline.logsource import Notes, RawMessage, merge_topics, one_line
+from pipeline.logsource import Notes, RawMessage, fast_reader_for, merge_topics, one_line
 from pipeline.logtypes import TopicInfo
 
 __all__ = ["Ros1ScanSource"]
@@ -187,15 +187,19 @@ class Ros1ScanSource:
     def check(self, topics: Collection[str]) -> None:
         """Nothing to check: every ROS 1 connection carries its message definition."""
 
-    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
+    def messages(self, topics: Mapping[str, str]) -> Iterator[RawMessage]:
+        definitions = self._typestore.fielddefs
         decoders = {
-            conn: _ros1_deserializer(self._typestore, c.msgtype)
+            conn: (
+                _ros1_deserializer(self._typestore, c.msgtype),
+                fast_reader_for(c.topic, c.msgtype, topics, "ros1", definitions),
+            )
             for conn, c in self._connections.items()
             if c.topic in topics
         }
         for conn, t_ns, data in self._walk(lambda _: None):  # cuts were noted when counting
             if conn in decoders:
-                yield RawMessage(self._connections[conn].topic, t_ns, data, decoders[conn])
+                yield RawMessage(self._connections[conn].topic, t_ns, data, *decoders[conn])
 
     def close(self) -> None:
         self._f.close()

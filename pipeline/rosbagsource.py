@@ -1,6 +1,7 @@
 """Reading a bag with rosbags' AnyReader: the first choice for ROS 2 bag directories and ROS 1 bags.
 
-AnyReader reads a bag by its index, in time order, and decodes every ROS serialisation.
+AnyReader reads a bag by its index, in time order, and decodes every ROS serialisation;
+connections of the standard Odometry, LaserScan and Range get a fast reader as well.
 It is the reader for every bag it can open; `pipeline.logcontainers` falls back to the
 storage readers (`pipeline.mcapsource`, `pipeline.db3recovery`, `pipeline.ros1bag`) for
 the ones it cannot. A failure while iterating (a cut found late) ends the stream with a note.
@@ -8,14 +9,14 @@ the ones it cannot. A failure while iterating (a cut found late) ends the stream
 
 from __future__ import annotations
 
-from collections.abc import Callable, Collection, Iterator
+from collections.abc import Callable, Collection, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 from rosbags.highlevel import AnyReader
 from rosbags.typesys.store import Typestore
 
-from pipeline.logsource import Notes, RawMessage, guarded, normalize_type
+from pipeline.logsource import Notes, RawMessage, fast_reader_for, guarded, normalize_type
 from pipeline.logtypes import TopicInfo
 
 __all__ = ["RosbagsSource"]
@@ -40,10 +41,19 @@ class RosbagsSource:
     def check(self, topics: Collection[str]) -> None:
         """Nothing to check: rosbags decodes every ROS serialisation."""
 
-    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
+    def messages(self, topics: Mapping[str, str]) -> Iterator[RawMessage]:
         connections = [c for c in self._reader.connections if c.topic in topics]
+        encoding = "cdr" if self._reader.is2 else "ros1"
+        definitions = self._reader.typestore.fielddefs
+        readers = {  # one bag: connection ids are unique
+            c.id: (
+                _deserializer(self._reader, c.msgtype),
+                fast_reader_for(c.topic, c.msgtype, topics, encoding, definitions),
+            )
+            for c in connections
+        }
         raw = (
-            RawMessage(c.topic, t_ns, data, _deserializer(self._reader, c.msgtype))
+            RawMessage(c.topic, t_ns, data, *readers[c.id])
             for c, t_ns, data in self._reader.messages(connections=connections)
         )
         yield from guarded(raw, self._notes, self._name)
@@ -53,4 +63,6 @@ class RosbagsSource:
 
 
 def _deserializer(reader: AnyReader, msgtype: str) -> Callable[[bytes], Any]:
-    return lambda data: reader.deserialize(data, msgtype)
+    """A connection's decoder: what `reader.deserialize` calls, without finding it each time."""
+    deserialize = reader.typestore.deserialize_cdr if reader.is2 else reader.typestore.deserialize_ros1
+    return lambda data: deserialize(data, msgtype)

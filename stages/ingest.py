@@ -5,7 +5,9 @@ For each log, `out_dir/<log_id>/` holds `odometry.parquet`, `scans.parquet` (las
 ingested source. `log_id` hashes the decoded content, so one recording gets one id in any
 container; a source whose bytes (`source_digest`) are in the manifest with its tables
 present is skipped. Tables stream in row groups and appear atomically: they are written
-into a temporary directory beside them and renamed into place.
+into a temporary directory beside them and renamed into place. The records come as
+batches of Arrow columns (`LogReader.columns`); each batch is one row group, hashed as it
+is written, so the tables and `log_id` are those a row at a time would give.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import os
 import shutil
 import tempfile
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -27,10 +29,12 @@ import pyarrow.parquet as pq
 from pipeline.errors import LogError
 from pipeline.hashing import digest_strings, tree_digest
 from pipeline.logs import (
-    LaserScanRecord,
+    LASER_SCAN,
+    ODOMETRY,
+    RANGE,
+    LogMessage,
     LogReader,
-    OdometrySample,
-    RangeRecord,
+    RecordColumns,
     StaticTransforms,
     Transform,
     TopicOverride,
@@ -43,7 +47,8 @@ from pipeline.tables import make_table, read_table, table_schema, write_table
 __all__ = ["MANIFEST", "IngestResult", "ingest_log", "ingest_logs", "log_tables"]
 
 MANIFEST = "logs.parquet"
-_BATCH_ROWS = {"odometry": 4096, "scans": 512, "ranges": 4096}
+_BATCH_ROWS = {"odometry": 16384, "scans": 2048, "ranges": 16384}
+"""Rows a batch and a row group: about 1 MB of odometry or sonar, 1.5 MB of a 181-beam laser."""
 _PROGRESS_EVERY = 50_000
 
 ProgressCallback = Callable[[str], None]
@@ -74,40 +79,28 @@ def log_tables(sensor: str) -> tuple[str, ...]:
 
 
 class _TableStream:
-    """One table of one log, written a row group every `_BATCH_ROWS[name]` rows, hashed as written."""
+    """One table of one log, written a row group a batch (`_BATCH_ROWS[name]` rows), hashed as written."""
 
     def __init__(self, name: str, path: Path) -> None:
         self.name = name
         self.rows = 0
         self._path = path
         self._schema = table_schema(name)
-        self._columns: dict[str, list[Any]] = {n: [] for n in self._schema.names}
         self._hashes = {n: hashlib.sha256() for n in self._schema.names}
         self._writer: pq.ParquetWriter | None = None
 
-    def add(self, row: Mapping[str, Any]) -> None:
-        """One row; keys that are not columns of the table are ignored."""
-        for name, values in self._columns.items():
-            values.append(row[name])
-        self.rows += 1
-        if len(self._columns[self._schema.names[0]]) >= _BATCH_ROWS[self.name]:
-            self.flush()
-
-    def flush(self) -> None:
-        pending = self._columns[self._schema.names[0]]
-        if not pending:
-            return
-        table = make_table(self.name, self._columns)
-        for name in self._schema.names:
-            _hash_column(self._hashes[name], table.column(name))
+    def write(self, arrays: Mapping[str, pa.Array]) -> None:
+        """One batch of rows as a row group; arrays that are not columns of the table are ignored."""
+        batch = pa.RecordBatch.from_arrays([arrays[n] for n in self._schema.names], schema=self._schema)
+        for name, h in self._hashes.items():
+            _hash_array(h, batch.column(name))
         if self._writer is None:
-            self._writer = pq.ParquetWriter(self._path, self._schema, compression="zstd")
-        self._writer.write_table(table)
-        self._columns = {n: [] for n in self._schema.names}
+            self._writer = _parquet_writer(self._path, self._schema)
+        self._writer.write_batch(batch, row_group_size=max(1, batch.num_rows))
+        self.rows += batch.num_rows
 
     def close(self) -> str:
-        """Write what is left; the table's content digest (independent of how it was batched)."""
-        self.flush()
+        """Finish the file; the table's content digest (independent of how it was batched)."""
         if self._writer is not None:
             self._writer.close()
         return digest_strings(f"{n}={h.hexdigest()}" for n, h in self._hashes.items())
@@ -117,20 +110,56 @@ class _TableStream:
             self._writer.close()
 
 
-def _hash_column(h: Any, column: pa.ChunkedArray) -> None:
-    """Feed a column's values to a hash, the same however the rows are split into batches."""
-    array = column.combine_chunks()
+def _parquet_writer(path: Path, schema: pa.Schema) -> pq.ParquetWriter:
+    """Fast to write and still compact: zstd level 1, dictionaries only for the strings
+    (floats defeat them, and trying costs more than compressing), no min/max of lists."""
+    return pq.ParquetWriter(
+        path,
+        schema,
+        compression="zstd",
+        compression_level=1,
+        use_dictionary=[f.name for f in schema if pa.types.is_string(f.type)],
+        write_statistics=[f.name for f in schema if not pa.types.is_list(f.type)],
+    )
+
+
+def _hash_array(h: Any, array: pa.Array) -> None:
+    """Feed a column's values to a hash, the same however the rows are split into batches:
+    fixed-width values as their bytes; a list or a string as its length (int64, in values
+    or bytes) and then its values' bytes."""
     if pa.types.is_list(array.type):
-        values = array.flatten().to_numpy(zero_copy_only=False)
-        ends = np.cumsum(pc.list_value_length(array).to_numpy(zero_copy_only=False))
-        for start, end in zip(np.concatenate([[0], ends[:-1]]), ends, strict=True):
-            h.update(int(end - start).to_bytes(8, "little") + values[start:end].tobytes())
+        offsets = array.offsets.to_numpy()
+        values = array.values.to_numpy(zero_copy_only=False)[offsets[0] : offsets[-1]]
+        h.update(_length_prefixed(np.diff(offsets), values))
     elif pa.types.is_string(array.type):
-        for text in array.to_pylist():
-            data = text.encode()
-            h.update(len(data).to_bytes(8, "little") + data)
+        _, offsets_buffer, data = array.buffers()
+        offsets = np.frombuffer(offsets_buffer, dtype=np.int32)[array.offset : array.offset + len(array) + 1]
+        values = np.frombuffer(data, dtype=np.uint8)[offsets[0] : offsets[-1]] if data else np.zeros(0, np.uint8)
+        h.update(_length_prefixed(np.diff(offsets), values))
     else:
-        h.update(np.ascontiguousarray(array.to_numpy(zero_copy_only=False)).tobytes())
+        h.update(np.ascontiguousarray(array.to_numpy(zero_copy_only=False)))
+
+
+def _length_prefixed(lengths: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """The rows of a ragged column, each as its length (8 bytes, little-endian) and then its
+    values' bytes, one after another. `lengths`: shape (rows,); `values`: shape (sum(lengths),)."""
+    unit = np.dtype(f"u{values.dtype.itemsize}")
+    head = 8 // unit.itemsize  # the length takes `head` units of the values' size
+    words = lengths.astype("<i8").view(unit).reshape(-1, head)
+    data = np.ascontiguousarray(values).view(unit)
+    rows = len(lengths)
+    if rows and np.all(lengths == lengths[0]):  # the usual case (a laser's beams): one block
+        width = int(lengths[0])
+        out = np.empty((rows, head + width), dtype=unit)
+        out[:, :head] = words
+        out[:, head:] = data.reshape(rows, width)
+        return out
+    out = np.empty(rows * head + len(data), dtype=unit)
+    starts = np.zeros(rows, dtype=np.int64)
+    np.cumsum(lengths[:-1] + head, out=starts[1:])
+    out[(starts[:, None] + np.arange(head)).ravel()] = words.ravel()
+    out[np.arange(len(data)) + np.repeat(np.arange(1, rows + 1) * head, lengths)] = data
+    return out
 
 
 @dataclass
@@ -142,21 +171,24 @@ class _Collected:
     start_ns: int | None = None
     end_ns: int | None = None
 
-    def saw(self, t_ns: int) -> None:
-        self.start_ns = t_ns if self.start_ns is None else min(self.start_ns, t_ns)
-        self.end_ns = t_ns if self.end_ns is None else max(self.end_ns, t_ns)
+    def saw(self, first_ns: int, last_ns: int) -> None:
+        self.start_ns = first_ns if self.start_ns is None else min(self.start_ns, first_ns)
+        self.end_ns = last_ns if self.end_ns is None else max(self.end_ns, last_ns)
+
+
+_TABLE_OF_TYPE = {ODOMETRY: "odometry", LASER_SCAN: "scans", RANGE: "ranges"}
 
 
 def _stream_tables(log: LogReader, tmp: Path, progress: ProgressCallback) -> tuple[dict[str, _TableStream], _Collected]:
-    """Stream the log's records into its tables in `tmp`; returns them (not yet closed)."""
-    range_table = "scans" if log.selection.sensor == "laser" else "ranges"
-    streams = {n: _TableStream(n, tmp / f"{n}.parquet") for n in ("odometry", range_table)}
+    """Stream the log's records into its tables in `tmp`, a batch at a time; returns them (not yet closed)."""
+    streams = {n: _TableStream(n, tmp / f"{n}.parquet") for n in log_tables(log.selection.sensor)[:2]}
     seen = _Collected()
+    reported = 0
     try:
-        for topic, t_ns, record in log.messages():
-            seen.saw(t_ns)
-            _add_record(streams, seen, topic, t_ns, record)
-            if log.messages_read % _PROGRESS_EVERY == 0:
+        for item in log.columns({t: _BATCH_ROWS[n] for t, n in _TABLE_OF_TYPE.items()}):
+            _add(streams, seen, item)
+            if log.messages_read // _PROGRESS_EVERY > reported:
+                reported = log.messages_read // _PROGRESS_EVERY
                 progress(f"{log.path}: {log.messages_read} messages")
     except BaseException:
         for stream in streams.values():
@@ -165,18 +197,20 @@ def _stream_tables(log: LogReader, tmp: Path, progress: ProgressCallback) -> tup
     return streams, seen
 
 
-_TABLE_OF_RECORD: dict[type, str] = {OdometrySample: "odometry", LaserScanRecord: "scans", RangeRecord: "ranges"}
-
-
-def _add_record(streams: Mapping[str, _TableStream], seen: _Collected, topic: str, t_ns: int, record: Any) -> None:
-    """One record into its table (record fields are named as the table's columns)."""
-    if isinstance(record, StaticTransforms):
-        seen.transforms.extend(record.transforms)
+def _add(streams: Mapping[str, _TableStream], seen: _Collected, item: RecordColumns | LogMessage) -> None:
+    """A batch of records into its table (its columns are named as the table's), or the
+    transforms of a static transforms message."""
+    if isinstance(item, LogMessage):
+        seen.saw(item.t_ns, item.t_ns)
+        if isinstance(item.record, StaticTransforms):
+            seen.transforms.extend(item.record.transforms)
         return
-    table = _TABLE_OF_RECORD[type(record)]
+    times = item.arrays["t_ns"]
+    seen.saw(pc.min(times).as_py(), pc.max(times).as_py())
+    table = _TABLE_OF_TYPE[item.msgtype]
     if table != "odometry":
-        seen.frames.add(record.frame_id)
-    streams[table].add({"t_ns": t_ns, "topic": topic} | {f.name: getattr(record, f.name) for f in fields(record)})
+        seen.frames.update(pc.unique(item.arrays["frame_id"]).to_pylist())
+    streams[table].write(item.arrays)
 
 
 def _mounts_table(seen: _Collected) -> tuple[pa.Table, list[str]]:

@@ -2,16 +2,22 @@
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import math
 from pathlib import Path
 
+import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
 import stages.ingest as ingest
+from pipeline import logsource
 from pipeline.errors import LogError
+from pipeline.logs import LaserScanRecord, OdometrySample, RangeRecord, open_log
 from pipeline.logwriter import CONTAINER_OF_FORMAT, FORMATS, LogWriter
-from pipeline.tables import read_table
+from pipeline.tables import make_table, read_table, table_schema
 from stages.ingest import MANIFEST, ingest_log, ingest_logs
 from tests.conftest import ACES
 from tests.logfactory import NAMES, SONARS, cut, write_recording
@@ -175,3 +181,92 @@ def test_the_real_aces_log_is_ingested(tmp_path: Path) -> None:
     [mount] = read_table("mounts", result.directory / "mounts.parquet").to_pylist()  # type: ignore[operator]
     assert (mount["frame_id"], mount["source"]) == ("base_link", "assumed")
     assert result.warnings == ()
+
+
+# ----------------------------------------------------------------------------- batched tables, content hash
+
+
+def _ragged_laser_log(path: Path, fmt: str) -> Path:
+    """Scans of 0 to 6 beams from two lasers, non-ASCII frame names, no /tf_static."""
+    with LogWriter(path, fmt) as log:
+        for i in range(30):
+            t_ns = 10**9 + i * 10**7
+            log.odometry(t_ns, 0.1 * i, -0.05 * i, 0.3 * i, 0.5, -0.1, frame_id="odöm")
+            if i % 2 == 0:
+                ranges = [1.0 + 0.25 * k for k in range(i % 7)]
+                log.laser_scan(t_ns, ranges, -0.5, 0.01 * i, 0.02, 9.0, frame_id=["laser", "läser_2"][i % 4 // 2])
+    return path
+
+
+_RECORDINGS = {
+    "sonar": lambda path, fmt: write_recording(path, fmt, sensor="sonar", steps=120),
+    "laser": lambda path, fmt: write_recording(path, fmt),
+    "ragged": _ragged_laser_log,
+}
+_ROW_BY_ROW_IDS = {"sonar": "16eda1ea6067fac6", "laser": "3bf19eaa7b53a69e", "ragged": "2b3ad850a858b9e7"}
+"""What the ingest that built its tables row by row from records gave these recordings."""
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+@pytest.mark.parametrize("recording", sorted(_RECORDINGS))
+def test_batched_ingest_gives_the_tables_and_ids_of_the_row_by_row_one(
+    tmp_path: Path, recording: str, fmt: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = _RECORDINGS[recording](tmp_path / NAMES[fmt], fmt)
+    result = ingest_log(path, tmp_path / "out")
+    assert result.log_id == _ROW_BY_ROW_IDS[recording]
+    monkeypatch.setattr(logsource, "fast_reader", lambda *_: None)  # the libraries decode every message
+    for name, expected in _tables_row_by_row(path).items():
+        table = read_table(name, result.directory / f"{name}.parquet")  # type: ignore[operator]
+        assert table.schema.equals(expected.schema)
+        assert table.equals(expected), name
+
+
+def _tables_row_by_row(path: Path) -> dict[str, pa.Table]:
+    """The odometry and range tables as the first ingest built them: a row dict a record."""
+    rows: dict[str, list[dict[str, object]]] = {"odometry": [], "scans": [], "ranges": []}
+    kinds = {OdometrySample: "odometry", LaserScanRecord: "scans", RangeRecord: "ranges"}
+    with open_log(path) as log:
+        for topic, t_ns, record in log.messages():
+            if type(record) in kinds:
+                fields = {f.name: getattr(record, f.name) for f in dataclasses.fields(record)}
+                rows[kinds[type(record)]].append({"t_ns": t_ns, "topic": topic} | fields)
+    tables = {}
+    for name, found in rows.items():
+        if found:
+            names = table_schema(name).names
+            tables[name] = make_table(name, {n: [r[n] for r in found] for n in names})
+    return tables
+
+
+def _hash_row_by_row(column: pa.Array) -> str:
+    """The content hash as the first ingest fed it, one row at a time."""
+    h = hashlib.sha256()
+    for value in column.to_pylist():
+        if isinstance(value, list):
+            h.update(len(value).to_bytes(8, "little") + np.array(value, dtype=np.float32).tobytes())
+        else:
+            data = value.encode()
+            h.update(len(data).to_bytes(8, "little") + data)
+    return h.hexdigest()
+
+
+def test_columns_hash_as_they_did_row_by_row(rng: np.random.Generator) -> None:
+    beams = [list(rng.normal(size=n).astype(np.float32)) for n in rng.integers(0, 9, 200)]
+    beams[3] = []
+    same_beams = [list(rng.normal(size=5).astype(np.float32)) for _ in range(50)]
+    texts = ["".join(rng.choice(list("ab/_öß✓"), n)) for n in rng.integers(0, 6, 200)]
+    for column in (
+        pa.array(beams, type=pa.list_(pa.float32())),
+        pa.array(same_beams, type=pa.list_(pa.float32())),
+        pa.array(texts, type=pa.string()),
+        pa.array(["/scan"] * 30, type=pa.string()),
+    ):
+        for part in (column, column.slice(7, 40), column.slice(len(column) - 1)):
+            h = hashlib.sha256()
+            ingest._hash_array(h, part)
+            assert h.hexdigest() == _hash_row_by_row(part)
+    h = hashlib.sha256()
+    for start in range(0, 200, 64):  # however a column is batched, its hash is the same
+        ingest._hash_array(h, pa.array(beams[start : start + 64], type=pa.list_(pa.float32())))
+    assert h.hexdigest() == _hash_row_by_row(pa.array(beams, type=pa.list_(pa.float32())))

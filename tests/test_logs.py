@@ -3,20 +3,30 @@
 from __future__ import annotations
 
 import math
-import os
 import shutil
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from mcap.records import Schema
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Bag2Writer
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from pipeline import logsource
 from pipeline.errors import LogError
+from pipeline.logconvert import row_of
 from pipeline.logs import (
+    LASER_SCAN,
+    ODOMETRY,
+    RANGE,
+    TF_MESSAGE,
     LaserScanRecord,
     LogMessage,
     OdometrySample,
@@ -27,6 +37,7 @@ from pipeline.logs import (
     open_log,
     resolve_mounts,
 )
+from pipeline.logwire import fast_reader
 from pipeline.logwriter import CONTAINER_OF_FORMAT, FORMATS, LogWriter
 from tests.conftest import ACES
 from tests.logfactory import NAMES, SONARS, STEP_NS, cut, storage_file, write_recording
@@ -396,6 +407,127 @@ def test_a_log_cut_before_any_message_says_so(tmp_path: Path, long_logs: dict[st
     cut(path, 0.05)
     with pytest.raises(LogError, match=r"early\.mcap: no odometry: .*\[early\.mcap: cut at byte"):
         open_log(path)
+
+
+# ----------------------------------------------------------------------------- fast readers
+
+
+def _odd_recording(path: Path, fmt: str, distro: str | None = None) -> Path:
+    """Messages that exercise the readers: empty and non-ASCII frames, scans of 0 to 91
+    beams with NaN and inf, sonars (with Range.variance from Jazzy on)."""
+    with LogWriter(path, fmt, distro=distro) as log:
+        for i in range(12):
+            t_ns = 10**9 + i * 10**7 + 7
+            frame = ["odom", "", "odöm_✓"][i % 3]
+            log.odometry(t_ns, 0.1 * i, -0.2 * i, 0.7 * i - 3.0, 0.5, -0.25, frame_id=frame, child_frame_id=frame[::-1])
+            ranges = np.linspace(0.1, 9.0, [0, 1, 2, 91][i % 4], dtype=np.float32)
+            if len(ranges) > 1:
+                ranges[:2] = [np.nan, np.inf]
+            log.laser_scan(t_ns, ranges, -1.5 + i, 0.01 * i, 0.05, 8.0, frame_id=["laser", "", "läser"][i % 3])
+            log.sonar_range(t_ns, 0.1 * i, "/sonar", ["sonar", "", "sönar"][i % 3], 0.02, 4.0, 0.5)
+    return path
+
+
+def _same_row(fast: tuple[object, ...], decoded: tuple[object, ...] | None) -> bool:
+    """Field by field, of one type, NaN equal to NaN, a float32 array equal to a sequence of its values."""
+    return decoded is not None and len(fast) == len(decoded) and all(map(_same_field, fast, decoded))
+
+
+def _same_field(a: object, b: object) -> bool:
+    if isinstance(a, np.ndarray):
+        return a.dtype == np.float32 and np.array_equal(a, np.asarray(b, dtype=np.float32), equal_nan=True)
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a):
+        return math.isnan(b)
+    return type(a) is type(b) and a == b
+
+
+def _variants(data: bytes, rng: np.random.Generator) -> list[bytes]:
+    """Damaged copies: every cut, padding and garbage at the end, single bytes changed."""
+    out = [data[:k] for k in range(len(data))]
+    out += [data + bytes(n) for n in range(1, 9)] + [data + rng.bytes(n) for n in range(1, 9)]
+    for at in rng.integers(0, len(data), 60):
+        changed = bytearray(data)
+        changed[at] = int(rng.integers(0, 256))
+        out.append(bytes(changed))
+    for at in range(0, min(len(data), 40)):  # the header and the first string, each byte a NUL and 0xff
+        for value in (0, 0xFF):
+            changed = bytearray(data)
+            changed[at] = value
+            out.append(bytes(changed))
+    return out
+
+
+def _library_row(decode: Callable[[bytes], Any], msgtype: str, data: bytes) -> tuple[object, ...] | None:
+    try:
+        return row_of(msgtype, decode(data))
+    except Exception:  # noqa: BLE001 - whatever the library refuses
+        return None
+
+
+@pytest.mark.parametrize(("fmt", "distro"), [("ros2", None), ("ros2", "jazzy"), ("ros1", None)])
+def test_fast_readers_read_what_the_libraries_decode_and_decline_the_rest(
+    tmp_path: Path, fmt: str, distro: str | None, rng: np.random.Generator
+) -> None:
+    path = _odd_recording(tmp_path / NAMES[fmt], fmt, distro)
+    encoding = "cdr" if fmt == "ros2" else "ros1"
+    accepted = declined = 0
+    with AnyReader([path]) as reader:  # its decoders work while it is open
+        decoders = {
+            c.msgtype: [lambda data, t=c.msgtype: reader.deserialize(data, t)] for c in reader.connections
+        }
+        if encoding == "cdr":  # plain MCAP logs are decoded by mcap_ros2
+            for msgtype, found in decoders.items():
+                text, _ = reader.typestore.generate_msgdef(msgtype, ros_version=2)
+                schema = Schema(id=1, name=msgtype, encoding="ros2msg", data=text.encode())
+                found.append(DecoderFactory().decoder_for("cdr", schema))  # type: ignore[arg-type]
+        fast = {t: fast_reader(t, encoding, reader.typestore.fielddefs) for t in (ODOMETRY, LASER_SCAN, RANGE)}
+        assert all(fast.values())
+        raw = [(c.msgtype, bytes(data)) for c, _, data in reader.messages() if c.msgtype in fast]
+        for msgtype, data in raw:
+            read = fast[msgtype]
+            assert read is not None
+            row = read(data)
+            assert row is not None
+            assert all(_same_row(row, _library_row(decode, msgtype, data)) for decode in decoders[msgtype])
+            for damaged in _variants(data, rng):
+                row = read(damaged)
+                if row is None:
+                    declined += 1
+                    continue
+                accepted += 1
+                for decode in decoders[msgtype]:
+                    decoded = _library_row(decode, msgtype, damaged)
+                    assert decoded is not None and _same_row(row, decoded), (msgtype, damaged.hex())
+    assert accepted and declined
+    print(f"{len(raw)} messages; damaged copies: {accepted} read fast (as decoded), {declined} left to the library")
+
+
+def test_fast_readers_only_for_the_standard_definitions() -> None:
+    humble, noetic = get_typestore(Stores.ROS2_HUMBLE), get_typestore(Stores.ROS1_NOETIC)
+    assert fast_reader(ODOMETRY, "cdr", humble.fielddefs) is not None
+    assert fast_reader(ODOMETRY, "ros1", humble.fielddefs) is None  # a ROS 1 header has seq
+    assert fast_reader(ODOMETRY, "cdr", noetic.fielddefs) is None
+    assert fast_reader(TF_MESSAGE, "cdr", humble.fielddefs) is None  # rare: always decoded
+    text, _ = humble.generate_msgdef(ODOMETRY, ros_version=2)
+    assert fast_reader(ODOMETRY, "cdr", get_types_from_msg(text, ODOMETRY)) is not None
+    own = text.replace("string child_frame_id", "string child_frame_id\nuint8 quality", 1)
+    assert own != text
+    assert fast_reader(ODOMETRY, "cdr", get_types_from_msg(own, ODOMETRY)) is None
+    assert fast_reader(ODOMETRY, "cdr", {}) is None
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_records_are_the_same_when_the_libraries_decode_every_message(
+    tmp_path: Path, fmt: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = _odd_recording(tmp_path / NAMES[fmt], fmt)
+    fast = {kind: read_all(path, topics={"range": kind}) for kind in ("/scan", "/sonar")}
+    asked: list[str] = []
+    monkeypatch.setattr(logsource, "fast_reader", lambda msgtype, *_: asked.append(msgtype))  # always None
+    for kind, records in fast.items():
+        assert read_all(path, topics={"range": kind}) == records
+        assert len(records) == 12 + 12
+    assert set(asked) == {ODOMETRY, LASER_SCAN, RANGE}
 
 
 # ----------------------------------------------------------------------------- writer
