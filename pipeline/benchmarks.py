@@ -11,6 +11,7 @@ ratio against a target, so the figures mean the same on a slow laptop and a fast
 | `grow-vs-bw`  | GROW-BW against extended Baum-Welch [2, 14] (the paper's Table 1)        |
 | `ingest`      | `ingest_log` against merely deserialising the log with rosbags           |
 | `linear`      | E-step time per step as the log grows 100-fold                           |
+| `fleet`       | `growbw nightly` on 1 and 2 Dask workers; night 5's learning vs night 1's |
 
 A benchmark returns a `Measurement`: its `Check`s (a measured value, the target and whether
 it is met, or None where a figure only informs) and the figures behind them. Times are
@@ -47,7 +48,7 @@ from pipeline.inference import ModelArrays, combo_classes, model_arrays, observa
 from pipeline.kernels import backward_pass, forward_pass
 from pipeline.model import N_CLASSES, N_REPORTS, N_SENSORS, LengthBounds
 from pipeline.pomdp import compile_pomdp
-from pipeline.results import most_probable_length
+from pipeline.results import most_probable_length, peak_rss_mb
 from pipeline.sampling import sample_traces
 from pipeline.tables import write_table
 from pipeline.topomap import TopoMap, load_map
@@ -542,19 +543,8 @@ def learn_child(spec_json: str) -> None:
             log_likelihood=result.log_likelihood, seconds=result.seconds, iterations=result.iterations,
             lengths={g: most_probable_length(p, pomdp.bounds[g], pomdp.q)[0] for g, p in result.params.lengths.items()},
         )
-    row["vm_hwm_mb"] = _vm_hwm_mb()
+    row["vm_hwm_mb"] = peak_rss_mb()
     print(json.dumps(row))
-
-
-def _vm_hwm_mb() -> float:
-    """This process's own peak RSS since it started (VmHWM), MiB; NaN where /proc lacks it."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return math.nan
 
 
 def _learn_in_child(reports: Path, map_path: Path, **spec: Any) -> dict[str, Any]:
@@ -662,7 +652,8 @@ def _end_to_end(reports: Path, map_path: Path, budget: int, workdir: Path, out: 
     `runs` table says (measured right after learning, before the result tables)."""
     learned = workdir / "cli-run"
     cmd = [*_growbw(), "learn", str(reports), "--map", str(map_path), "--out", str(learned),
-           "--algorithm", "bw", "--max-m", "14", "--iterations", "1", "--memory-mb", str(budget), "--force"]
+           "--algorithm", "bw", "--max-m", "14", "--iterations", "1", "--memory-mb", str(budget), "--force",
+           "--catalog", str(workdir / "bench.duckdb")]  # not the user's catalog: the workdir goes
     run = run_child(cmd, ROOT)
     if run.returncode != 0:
         last = (run.stderr.strip().splitlines() or ["no output"])[-1]

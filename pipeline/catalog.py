@@ -17,6 +17,7 @@ from pathlib import Path
 import duckdb
 
 from pipeline.errors import GrowbwError
+from pipeline.settings import DEFAULT_CATALOG
 from pipeline.tables import table_names
 from schemas import SCHEMA_DIR
 
@@ -28,9 +29,6 @@ __all__ = [
     "connect_catalog",
     "format_relation",
 ]
-
-DEFAULT_CATALOG = Path("data") / "derived" / "growbw.duckdb"
-
 
 def _quote(text: str) -> str:
     return "'" + text.replace("'", "''") + "'"
@@ -49,20 +47,25 @@ def _view_statements() -> dict[str, str]:
     }
 
 
-def _table_files(root: Path, name: str) -> list[Path]:
-    return sorted(root.rglob(f"{name}.parquet"))
+def _table_files(root: Path) -> dict[str, list[Path]]:
+    """The Parquet files below `root` by table (`corridors.parquet`, and `LOG.route.parquet`
+    for a log's side tables), in one walk."""
+    known, out = set(table_names()), {}
+    for path in sorted(root.rglob("*.parquet")):
+        name = path.stem.rsplit(".", 1)[-1]
+        if name in known:
+            out.setdefault(name, []).append(path)
+    return out
 
 
 def connect_directory(directory: Path) -> duckdb.DuckDBPyConnection:
     """An in-memory DuckDB with one view per table found anywhere below `directory`."""
     con = duckdb.connect()
-    for name in table_names():
-        files = _table_files(Path(directory), name)
-        if files:
-            con.execute(
-                f'CREATE VIEW "{name}" AS SELECT * FROM read_parquet('
-                f"{_files_sql(str(f) for f in files)}, union_by_name = true)"
-            )
+    for name, files in _table_files(Path(directory)).items():
+        con.execute(
+            f'CREATE VIEW "{name}" AS SELECT * FROM read_parquet('
+            f"{_files_sql(str(f) for f in files)}, union_by_name = true)"
+        )
     return con
 
 
@@ -90,6 +93,10 @@ def query_directory(directory: Path, sql: str) -> str:
     """Run SQL over a directory's tables (or a catalog file's views), as aligned text."""
     directory = Path(directory)
     if directory.is_file():
+        if directory.suffix == ".parquet":
+            raise GrowbwError(f"{directory}: a table, not a run directory or a catalog; query its directory")
+        if any(not root.is_dir() for root in _registered(directory)):
+            register_runs(directory, [])  # views over runs that are gone would fail every query
         with connect_catalog(directory, read_only=True) as con:
             return _run(con, sql, directory)
     return _run(connect_directory(directory), sql, directory)
@@ -99,13 +106,28 @@ def connect_catalog(path: Path, read_only: bool = False) -> duckdb.DuckDBPyConne
     """Open a catalog file; one-line errors when it is not one or is busy."""
     try:
         return duckdb.connect(str(path), read_only=read_only)
-    except duckdb.IOException as err:
+    except duckdb.Error as err:
         first = str(err).strip().splitlines()[0]
         raise GrowbwError(f"{path}: cannot open the catalog: {first}") from err
 
 
+def _registered(catalog: Path) -> list[Path]:
+    with connect_catalog(catalog, read_only=True) as con:
+        try:
+            return [Path(r) for (r,) in con.execute("SELECT run_dir FROM growbw_runs").fetchall()]
+        except duckdb.CatalogException:
+            return []
+
+
+def _outermost(roots: Iterable[Path]) -> list[Path]:
+    """The roots not inside another (whose globs would count their files twice)."""
+    roots = sorted(set(roots))
+    return [r for r in roots if not any(o != r and r.is_relative_to(o) for o in roots)]
+
+
 def register_runs(catalog: Path, run_dirs: Iterable[Path]) -> list[str]:
-    """Add run directories to the catalog and (re)make its views; the views made."""
+    """Add run directories to the catalog and (re)make its views over every registered
+    directory that still exists; the views made."""
     catalog = Path(catalog)
     catalog.parent.mkdir(parents=True, exist_ok=True)
     with connect_catalog(catalog) as con:
@@ -114,13 +136,16 @@ def register_runs(catalog: Path, run_dirs: Iterable[Path]) -> list[str]:
             con.execute(
                 "INSERT OR IGNORE INTO growbw_runs VALUES (?)", [str(Path(run_dir).resolve())]
             )
-        roots = [Path(r) for (r,) in con.execute("SELECT run_dir FROM growbw_runs").fetchall()]
+        roots = _outermost(Path(r) for (r,) in con.execute("SELECT run_dir FROM growbw_runs").fetchall())
+        tables = {root: _table_files(root) for root in roots if root.is_dir()}
         made = []
         for name, statement in _view_statements().items():
-            globs = [str(r / "**" / f"{name}.parquet") for r in roots if _table_files(r, name)]
+            globs = [str(r / "**" / f"{name}.parquet") for r, found in tables.items() if name in found]
             if globs:
                 con.execute(statement.replace("{files}", _files_sql(globs)))
                 made.append(name)
+            else:
+                con.execute(f'DROP VIEW IF EXISTS "{name}"')
         return made
 
 

@@ -16,10 +16,9 @@ from typing import Annotated, Any, TypeVar
 
 import typer
 
-from pipeline.catalog import DEFAULT_CATALOG
 from pipeline.errors import GrowbwError
-from pipeline.grow_bw import GrowSettings, LearnSettings
 from pipeline.progress import Progress
+from pipeline.settings import DEFAULT_CATALOG, GrowSettings, LearnSettings
 
 __all__ = ["app", "main"]
 
@@ -116,7 +115,7 @@ def parse_topics(values: list[str] | None) -> dict[str, str | list[str]] | None:
 def learn(
     inputs: Annotated[list[Path], typer.Argument(help="logs (.mcap, .bag, ROS 2 bag directories) or reports tables (.parquet)")],
     map_path: Annotated[Path, typer.Option("--map", exists=True, dir_okay=False, help="topological map (YAML)")],
-    out: Annotated[Path, typer.Option("--out", help="directory for the learned tables")],
+    out: Annotated[Path, typer.Option("--out", file_okay=False, help="directory for the learned tables")],
     algorithm: Annotated[str, typer.Option(help="grow-bw or bw")] = "grow-bw",
     min_m: Annotated[int, typer.Option("--min-m", min=1, help="shortest length of corridors the map leaves open")] = 2,
     max_m: Annotated[int | None, typer.Option("--max-m", min=2, help="cap on growth (grow-bw, default 50) or fixed lmax (bw, default 14)")] = None,
@@ -148,6 +147,8 @@ def learn(
         raise GrowbwError(f"--corridor-model: {corridor_model!r} is not one of parallel, linear")
     if e_step not in (None, "memory", "checkpoint", "window"):
         raise GrowbwError(f"--e-step: {e_step!r} is not one of memory, checkpoint, window")
+    if max_m is not None and max_m < min_m:
+        raise GrowbwError(f"--max-m {max_m} is below --min-m {min_m}")
     settings = LearnSettings(
         algorithm=algorithm,
         min_m=min_m,
@@ -183,12 +184,12 @@ def simulate(
     seed: Annotated[int, typer.Option()] = 0,
     coverage: Annotated[int, typer.Option(min=1, help="traversals of every corridor")] = 1,
     sensor: Annotated[str, typer.Option(help="laser or sonar")] = "laser",
-    fmt: Annotated[str, typer.Option("--format", help="mcap, ros1, ros2db3 or ros2 (MCAP storage)")] = "mcap",
+    fmt: Annotated[str | None, typer.Option("--format", help="mcap, ros1, ros2db3 or ros2 (MCAP storage); default from LOG's name: .mcap, .bag, or a directory (ros2)")] = None,
 ) -> None:
     """Drive the simulated robot through the building and write a real log (true route beside it)."""
-    from stages.simulate import simulate_log
+    from stages.simulate import format_for, simulate_log
 
-    typer.echo(simulate_log(map_path, truth, out, seed, coverage, sensor, fmt).line())
+    typer.echo(simulate_log(map_path, truth, out, seed, coverage, sensor, format_for(out, fmt)).line())
 
 
 @app.command()
@@ -295,7 +296,7 @@ def nightly(
     fleet: Annotated[Path, typer.Argument(help="FLEET/<robot>/<night>/<logs>")],
     site: Annotated[str, typer.Option(help="the site (one building) these robots work in")],
     map_path: Annotated[Path | None, typer.Option("--map", help="the site's map (default FLEET/map.yaml)")] = None,
-    out: Annotated[Path | None, typer.Option(help="workspace for derived data (default: beside the catalog, fleet/)")] = None,
+    out: Annotated[Path | None, typer.Option(help="workspace for derived data (default: nightly/ beside the catalog)")] = None,
     scheduler: Annotated[str | None, typer.Option(help="an existing Dask scheduler, tcp://HOST:8786 (default: a local cluster)")] = None,
     workers: Annotated[int | None, typer.Option(min=1, help="local cluster workers (default: every core)")] = None,
     wait: Annotated[bool, typer.Option(help="wait for another nightly run on the catalog to finish instead of refusing")] = False,
@@ -312,6 +313,8 @@ def nightly(
         fleet, site, map_path, out, catalog, scheduler, workers, settings, Progress(), wait, not local
     )
     typer.echo(outcome.summary())
+    if outcome.failed:
+        raise typer.Exit(code=2)  # as `ingest`: the rest is done, but someone should look
 
 
 @app.command()

@@ -29,7 +29,7 @@ flagged not `usable`; learning leaves them out.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -273,7 +273,6 @@ def grid_observations(rays: RayBatch) -> tuple[np.ndarray, np.ndarray, np.ndarra
     dx, dy = px[1:] - px[:-1], py[1:] - py[:-1]
     length = np.hypot(dx, dy)
     ok = same & (length > 0.02) & (length < 0.4) & (rays.range_m[1:] < 10.0)
-    ok &= np.nan_to_num(length) > 0
     beta = np.arctan2(dy, dx)
     z = np.where(ok, length * np.exp(4j * beta), 0)
     scans, first = np.unique(rays.scan, return_index=True)
@@ -534,7 +533,7 @@ def accumulate_evidence(
         np.add.at(counts, (side[mask], idx), 1.0)
 
     # front: per scan, what is across the robot's way at the depth of a node's half width
-    scans, first, inverse = np.unique(rays.scan, return_index=True, return_inverse=True)
+    _, first, inverse = np.unique(rays.scan, return_index=True, return_inverse=True)
     walls = evidence.wall_m[seg[first]]
     codes = front_features(phi, rel["o_al"], rel["o_lat"], r, hit, inverse, walls, st)
     keep = on_axis[first] & (codes != NO_READING)
@@ -663,7 +662,7 @@ def make_reports(motion: Motion, evidence: Evidence) -> DiscreteReports:
                 b = int(np.ceil((s + 0.5 * st.step_m - s0) / st.bin_m))
                 o, c = oc[max(a, 0) : max(b, 0)], cc[max(a, 0) : max(b, 0)]
                 observed = (o + c) > 0
-                if observed.mean() < 0.3 if len(observed) else True:
+                if not len(observed) or observed.mean() < 0.3:
                     continue
                 closed_share = (c[observed] > o[observed]).mean()
                 reports[i, col] = Report.WALL if closed_share >= st.wall_fraction else Report.NOTHING
@@ -736,13 +735,17 @@ def _runs_at_least(flags: np.ndarray, length: int) -> np.ndarray:
 
 def discretise(
     odometry: Odometry,
-    ray_batches: Iterable[RayBatch] | callable,
+    ray_batches: Sequence[RayBatch] | Callable[[], Iterable[RayBatch]],
     settings: DiscretiseSettings | None = None,
 ) -> DiscreteReports:
-    """Odometry plus range data -> reports. `ray_batches` is called (or iterated) three
-    times: grid orientation, wall distances, open/closed evidence; pass a callable that
-    returns a fresh iterator to stream from disk."""
+    """Odometry plus range data -> reports. `ray_batches` is read three times: grid
+    orientation, wall distances, open/closed evidence; pass a sequence, or a callable that
+    returns a fresh iterator each time to stream from disk (a one-shot iterator would be
+    used up by the first pass and is refused)."""
     settings = settings or DiscretiseSettings()
+    if isinstance(ray_batches, Iterator):
+        msg = "ray_batches: an iterator can be read only once; pass a sequence or a callable"
+        raise TypeError(msg)
 
     def batches() -> Iterator[RayBatch]:
         return iter(ray_batches()) if callable(ray_batches) else iter(ray_batches)

@@ -8,41 +8,43 @@ or a cluster over NFS): ingest tasks read logs and write Parquet where the drive
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 
 from pipeline.baum_welch import SufficientStats
 from pipeline.errors import GrowbwError
 from pipeline.estep import EStepPlan, default_workers
-from pipeline.fleet import trace_stats
-from pipeline.model import ModelParams
+from pipeline.fleet import Work, trace_stats
 from pipeline.pomdp import Pomdp
-from pipeline.traces import Trace
 
 __all__ = ["DaskRunner", "dask_client"]
 
 
 class DaskRunner:
-    """The E-step's tasks on a Dask cluster."""
+    """The E-step on a Dask cluster: a task per trace, its counts summed per robot."""
 
     def __init__(self, client) -> None:  # noqa: ANN001 (distributed.Client)
         self.client = client
-        self._pomdp: tuple[int, object] | None = None
+        self._pomdp: Pomdp | None = None
+        self._scattered: object = None
 
     def _model(self, pomdp: Pomdp) -> object:
-        if self._pomdp is None or self._pomdp[0] != id(pomdp):
-            self._pomdp = (id(pomdp), self.client.scatter(pomdp, broadcast=True, hash=False))
-        return self._pomdp[1]
+        if pomdp is not self._pomdp:
+            self._pomdp = pomdp
+            self._scattered = self.client.scatter(pomdp, broadcast=True, hash=False)
+        return self._scattered
 
-    def counts(
-        self, pomdp: Pomdp, tasks: Sequence[tuple[str, ModelParams, Trace]], plan: EStepPlan
-    ) -> list[SufficientStats]:
+    def counts(self, pomdp: Pomdp, work: Work, plan: EStepPlan) -> dict[str, SufficientStats]:
         model = self._model(pomdp)
         one_core = EStepPlan(plan.mode, plan.block, plan.overlap, 1)  # a task per core
         futures = [
-            self.client.submit(trace_stats, model, params, trace, one_core, pure=False)
-            for _, params, trace in tasks
+            (robot, self.client.submit(trace_stats, model, params, [trace], one_core, pure=False))
+            for robot, (params, traces) in work.items()
+            for trace in traces
         ]
-        return self.client.gather(futures)
+        by_robot: dict[str, SufficientStats] = {}
+        for (robot, _), stats in zip(futures, self.client.gather([f for _, f in futures])):
+            by_robot[robot] = stats if robot not in by_robot else by_robot[robot] + stats
+        return by_robot
 
 
 @contextlib.contextmanager

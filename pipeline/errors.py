@@ -10,6 +10,7 @@ __all__ = [
     "UnexplainedStep",
     "TruthError",
     "ReportsError",
+    "TableError",
 ]
 
 
@@ -31,6 +32,10 @@ class LogError(GrowbwError):
 
 class ReportsError(GrowbwError):
     """A reports table (action and feature reports) is malformed."""
+
+
+class TableError(GrowbwError, ValueError):
+    """A Parquet table cannot be read or lacks its schema's columns."""
 
 
 class ModelError(GrowbwError):

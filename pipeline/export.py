@@ -16,18 +16,37 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 from typing import Any
 
+import jsonschema
 import numpy as np
+from referencing import Registry, Resource
 
 from pipeline.errors import ModelError
 from pipeline.logwriter import LogWriter, Marker
-from pipeline.model import Action, LengthBounds, ModelParams, Outcome, Report, Sensor, SensorClass
+from pipeline.model import (
+    Action,
+    LengthBounds,
+    ModelParams,
+    Outcome,
+    Report,
+    Sensor,
+    SensorClass,
+)
 from pipeline.plots import learned_layout
 from pipeline.pomdp import Pomdp, compile_pomdp
 from pipeline.tables import atomic_write_text
-from pipeline.topomap import Heading, TopoMap, map_to_spec, parse_map
+from pipeline.topomap import (
+    Heading,
+    TopoMap,
+    format_key_path,
+    map_to_spec,
+    parse_map,
+    schema_message,
+)
+from schemas import SCHEMA_DIR
 
 __all__ = [
     "FORMAT",
@@ -40,6 +59,14 @@ __all__ = [
 ]
 
 FORMAT, VERSION = "growbw-pomdp", 1
+
+
+@cache
+def _pomdp_validator() -> jsonschema.protocols.Validator:
+    """The validator of `pomdp.schema.json`, which refers to the map's schema beside it."""
+    schemas = [json.loads((SCHEMA_DIR / f"{n}.schema.json").read_text()) for n in ("pomdp", "topomap")]
+    registry = Registry().with_resources((s["$id"], Resource.from_contents(s)) for s in schemas)
+    return jsonschema.validators.validator_for(schemas[0])(schemas[0], registry=registry)
 
 
 def _colour(probability: float) -> tuple[float, float, float, float]:
@@ -135,6 +162,16 @@ class LoadedModel:
         return np.asarray(t["row_ptr"]), np.asarray(t["dst"]), np.asarray(t["probability"])
 
 
+def _skeleton(doc: Any, keep: int = 8) -> Any:
+    """The document with long arrays cut short: their structure is what the schema checks
+    (in pure Python, slowly); their numbers are checked against the compiled model."""
+    if isinstance(doc, dict):
+        return {k: _skeleton(v, keep) for k, v in doc.items()}
+    if isinstance(doc, list):
+        return [_skeleton(v, keep) for v in doc[:keep]]
+    return doc
+
+
 def load_model_json(path: Path) -> LoadedModel:
     """Read a growbw-pomdp document, recompile its model and check they agree."""
     try:
@@ -147,6 +184,9 @@ def load_model_json(path: Path) -> LoadedModel:
         raise ModelError(f"{path}: not a {FORMAT} document")
     if doc.get("version") != VERSION:
         raise ModelError(f"{path}: {FORMAT} version {doc.get('version')!r}, this growbw reads {VERSION}")
+    err = jsonschema.exceptions.best_match(_pomdp_validator().iter_errors(_skeleton(doc)))
+    if err is not None:
+        raise ModelError(f"{path}: {format_key_path(err.absolute_path)}: {schema_message(err)}")
     topomap = parse_map(doc["map"], source=str(path))
     bounds = {g: LengthBounds(b["min_m"], b["max_m"], b["open_ended"]) for g, b in doc["bounds"].items()}
     pomdp = compile_pomdp(topomap, bounds, q=doc["q"], corridor_model=doc.get("corridor_model", "parallel"))

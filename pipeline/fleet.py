@@ -29,7 +29,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from pipeline.baum_welch import ConvergenceMonitor, SufficientStats, log_prior, m_step, pool_counts
-from pipeline.estep import EStepPlan, e_step
+from pipeline.estep import EStepPlan, e_step, plan_e_step
 from pipeline.grow_bw import (
     LearnSettings,
     RoundRecord,
@@ -37,6 +37,8 @@ from pipeline.grow_bw import (
     initial_bounds,
     initial_params,
     make_priors,
+    out_of_rounds,
+    regrid_counts,
     regrid_lengths,
 )
 from pipeline.inference import model_arrays
@@ -50,7 +52,9 @@ __all__ = [
     "FleetParams",
     "FleetPriors",
     "FleetState",
+    "Work",
     "Runner",
+    "trace_stats",
     "LocalRunner",
     "NightResult",
     "learn_night",
@@ -94,27 +98,27 @@ class FleetState:
     q: float
 
 
+Work = Mapping[str, tuple[ModelParams, Sequence[Trace]]]
+"""The E-step's work: per robot, its models and its traces."""
+
+
 class Runner(Protocol):
-    """Runs the E-step's tasks somewhere: `counts(pomdp, tasks)` returns, per task
-    (robot, params, trace), its pooled expected counts."""
+    """Runs the E-step somewhere: `counts(pomdp, work, plan)` returns, per robot, the
+    pooled expected counts of its traces under its models."""
 
-    def counts(
-        self, pomdp: Pomdp, tasks: Sequence[tuple[str, ModelParams, Trace]], plan: EStepPlan
-    ) -> list[SufficientStats]: ...
+    def counts(self, pomdp: Pomdp, work: Work, plan: EStepPlan) -> dict[str, SufficientStats]: ...
 
 
-def trace_stats(pomdp: Pomdp, params: ModelParams, trace: Trace, plan: EStepPlan) -> SufficientStats:
-    """One task: the expected counts of one trace under one robot's model."""
-    return pool_counts(pomdp, e_step(model_arrays(pomdp, params), [trace], plan))
+def trace_stats(pomdp: Pomdp, params: ModelParams, traces: Sequence[Trace], plan: EStepPlan) -> SufficientStats:
+    """The expected counts of traces under one robot's models, pooled."""
+    return pool_counts(pomdp, e_step(model_arrays(pomdp, params), traces, plan))
 
 
 class LocalRunner:
-    """Tasks in this process, one after the other (each E-step spreads over its threads)."""
+    """In this process, a robot at a time, its traces (or windows) over the plan's threads."""
 
-    def counts(
-        self, pomdp: Pomdp, tasks: Sequence[tuple[str, ModelParams, Trace]], plan: EStepPlan
-    ) -> list[SufficientStats]:
-        return [trace_stats(pomdp, params, trace, plan) for _, params, trace in tasks]
+    def counts(self, pomdp: Pomdp, work: Work, plan: EStepPlan) -> dict[str, SufficientStats]:
+        return {robot: trace_stats(pomdp, params, traces, plan) for robot, (params, traces) in work.items()}
 
 
 @dataclass(frozen=True)
@@ -130,21 +134,11 @@ class NightResult:
     steps: int
 
 
-def _zero_like(stats: SufficientStats) -> SufficientStats:
-    return SufficientStats(
-        np.zeros_like(stats.lengths), np.zeros_like(stats.sensor), np.zeros_like(stats.actuator),
-        onward=None if stats.onward is None else np.zeros_like(stats.onward),
-    )
-
-
 def _e_step(
     pomdp: Pomdp, params: FleetParams, traces: Mapping[str, Sequence[Trace]], runner: Runner, plan: EStepPlan
 ) -> dict[str, SufficientStats]:
-    tasks = [(robot, params.for_robot(robot), t) for robot, ts in traces.items() for t in ts if len(t)]
-    by_robot: dict[str, SufficientStats] = {}
-    for (robot, _, _), stats in zip(tasks, runner.counts(pomdp, tasks, plan)):
-        by_robot[robot] = stats if robot not in by_robot else by_robot[robot] + stats
-    return by_robot
+    work = {robot: (params.for_robot(robot), [t for t in ts if len(t)]) for robot, ts in traces.items()}
+    return runner.counts(pomdp, {robot: w for robot, w in work.items() if w[1]}, plan)
 
 
 def _m_step(
@@ -196,13 +190,6 @@ def _first_state(topomap: TopoMap, settings: LearnSettings) -> FleetState:
     return FleetState(bounds, FleetParams(start.lengths, {}, {}), FleetPriors(base.lengths, {}, {}), settings.grow.q)
 
 
-def _regrid_counts(counts: np.ndarray, old: LengthBounds, new: LengthBounds) -> np.ndarray:
-    total = float(np.sum(counts))
-    if total <= 0:
-        return np.zeros(new.n_chains)
-    return total * regrid_lengths(np.asarray(counts) / total, old, new, smooth=0.0)
-
-
 def learn_night(
     topomap: TopoMap,
     traces: Mapping[str, Sequence[Trace]],
@@ -222,9 +209,9 @@ def learn_night(
     rounds: list[RoundRecord] = []
     for round_no in range(1, settings.grow.max_rounds + 1):
         pomdp = compile_pomdp(topomap, bounds, q=state.q, corridor_model=settings.corridor_model)
-        plan = EStepPlan("memory", 0, 200, settings.workers or 1)
-        if longest * 8 * pomdp.n_states > 512 * 2**20:
-            plan = EStepPlan("window", 2000, 200, settings.workers or 1)
+        plan = plan_e_step(
+            pomdp.n_states, pomdp.n_transitions, longest, settings.memory_mb, settings.workers, settings.e_step
+        )
         monitor = ConvergenceMonitor(settings.tol, settings.iterations)
         round_started = time.perf_counter()
         while True:
@@ -243,10 +230,10 @@ def learn_night(
         )
         if progress is not None:
             progress(f"round {round_no}: {pomdp.n_states} states, {monitor.iterations} EM iterations")
-        if not grown:
+        if not grown or out_of_rounds(round_no, grown, settings):
             break
         params = replace(params, lengths={g: regrid_lengths(p, bounds[g], new_bounds[g]) if g in grown else p for g, p in params.lengths.items()})
-        priors = replace(priors, lengths={g: _regrid_counts(p, bounds[g], new_bounds[g]) if g in grown else p for g, p in priors.lengths.items()})
+        priors = replace(priors, lengths={g: regrid_counts(p, bounds[g], new_bounds[g]) if g in grown else p for g, p in priors.lengths.items()})
         bounds = new_bounds
     posterior = _posterior(pomdp, priors, by_robot, robot_decay)
     result_state = FleetState(bounds, params, posterior, state.q)

@@ -13,7 +13,8 @@ the learned distribution says the true length may lie beyond:
 4. Repeat from 2 until no group grows.
 
 With X = 0, Y = 0, Z = 1, P = Q = 0.05 and lmin = 2 it starts at lmax = 3 and grows by
-2 m, as in the paper's experiment. Each Baum-Welch call starts warm from the last one:
+2 m, as in the paper's experiment; our default Q is 0.5 (`GrowSettings`), which made
+fewer mistakes over 16 seeds of koenig96 (see the README). Each Baum-Welch call starts warm from the last one:
 sensor and actuator models as learned, and the length probabilities mapped onto the grown
 range (`regrid_lengths`). Small P and larger X, Y and Z make it less myopic (section 5).
 
@@ -24,8 +25,9 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -41,6 +43,7 @@ from pipeline.model import (
     uniform_lengths,
 )
 from pipeline.pomdp import Pomdp, compile_pomdp
+from pipeline.settings import GrowSettings, LearnSettings
 from pipeline.topomap import LengthGroup, TopoMap
 from pipeline.traces import Trace
 
@@ -52,70 +55,16 @@ __all__ = [
     "initial_bounds",
     "fixed_bounds",
     "grow_bounds",
+    "top_mass",
+    "raise_floors",
+    "length_guess",
     "regrid_lengths",
+    "regrid_counts",
+    "out_of_rounds",
     "initial_params",
     "make_priors",
     "learn",
 ]
-
-
-@dataclass(frozen=True)
-class GrowSettings:
-    """GROW-BW's parameters, named as in the paper.
-
-    x: initial range above lmin; y: how far below lmax the "top" begins; z: growth step
-    minus one; p: mass at the top that triggers growth; q: self-transition probability
-    of the open-ended chain.
-    """
-
-    x: int = 0
-    y: int = 0
-    z: int = 1
-    p: float = 0.05
-    q: float = 0.5
-    max_rounds: int = 100
-
-
-@dataclass(frozen=True)
-class LearnSettings:
-    """Everything a learning run depends on besides the map and the traces.
-
-    min_m / max_m: bounds for groups whose map gives none; for GROW-BW `max_m` caps growth
-    (default 50 m), for plain Baum-Welch it is the fixed lmax (default 14 m, the paper's).
-    Prior strengths are pseudo-counts: in total per length distribution, per row of the
-    sensor model and per row of the actuator model, centred on the factory models.
-    """
-
-    algorithm: str = "grow-bw"
-    min_m: int = 2
-    max_m: int | None = None
-    iterations: int = 100
-    tol: float = 1e-2
-    grow: GrowSettings = field(default_factory=GrowSettings)
-    length_prior: float = 0.5
-    sensor_prior: float = 50.0
-    actuator_prior: float = 50.0
-    use_xy: bool = True
-    """Take the map's sketch coordinates as a (weaker) guess where it gives no sketch_m."""
-    seed: int = 0
-    memory_mb: int | None = None
-    """Bound on the E-step's memory, MiB; None: 2048 (`pipeline.estep.DEFAULT_MEMORY_MB`)."""
-    e_step: str | None = None
-    """Force an E-step mode (memory, checkpoint, window); None: the fastest that fits."""
-    workers: int | None = None
-    """Threads for the E-step; None: every core."""
-    early_growth: bool = True
-    prune_mass: float = 1e-3
-    """GROW-BW raises lmin above lengths whose total probability is below this (0: never)."""
-    corridor_model: str = "parallel"
-    """How corridors are compiled: `parallel` (a chain per length, the paper's) or `linear`
-    (one chain of lmax - 1 cells: fewer states, less accurate; see `pipeline.pomdp`)."""
-
-    @property
-    def cap_m(self) -> int:
-        if self.max_m is not None:
-            return self.max_m
-        return 50 if self.algorithm == "grow-bw" else 14
 
 
 @dataclass(frozen=True)
@@ -287,18 +236,26 @@ def regrid_lengths(
     return (1.0 - smooth) * out + smooth * uniform_lengths(new)
 
 
-def _on(
-    counts: Mapping[str, np.ndarray],
-    old: Mapping[str, LengthBounds],
-    new: Mapping[str, LengthBounds],
-) -> dict[str, np.ndarray]:
-    """Counts of lengths carried onto grown bounds (the open chain's spread over its growth)."""
-    out = {}
-    for g, n in counts.items():
-        total = float(np.sum(n))
-        share = regrid_lengths(n / total, old[g], new[g], smooth=0.0) if total > 0 else np.zeros(new[g].n_chains)
-        out[g] = share * total
-    return out
+def regrid_counts(counts: np.ndarray, old: LengthBounds, new: LengthBounds) -> np.ndarray:
+    """Counts of lengths carried onto new bounds, their total kept (the open chain's
+    spread over its growth)."""
+    total = float(np.sum(counts))
+    if total <= 0:
+        return np.zeros(new.n_chains)
+    return total * regrid_lengths(np.asarray(counts) / total, old, new, smooth=0.0)
+
+
+def out_of_rounds(round_no: int, grown: Sequence[str], settings: LearnSettings) -> bool:
+    """True, with a warning, when the last allowed round still wants to grow: the model
+    then stays as fitted, on the bounds it was fitted on."""
+    if round_no < settings.grow.max_rounds:
+        return False
+    warnings.warn(
+        f"GROW-BW stopped after {round_no} rounds with {len(grown)} group(s) still growing "
+        f"({', '.join(grown)}): their lengths may lie beyond their bounds",
+        stacklevel=3,
+    )
+    return True
 
 
 def _base_lengths(group: LengthGroup, bounds: LengthBounds, settings: LearnSettings) -> np.ndarray:
@@ -416,13 +373,11 @@ def learn(
                 f"log-likelihood {fit.log_likelihood:.2f}"
                 + (f", growing {len(grown)} group(s)" if grown else "")
             )
-        if not grown:
+        if not grown or out_of_rounds(round_no, grown, settings):
             break
         counted = pomdp.unflatten_lengths(fit.counts.lengths)
-        floors, raised = (
-            raise_floors(topomap, new_bounds, _on(counted, bounds, new_bounds), settings)
-            if growing
-            else (new_bounds, ())
+        floors, raised = raise_floors(
+            topomap, new_bounds, {g: regrid_counts(n, bounds[g], new_bounds[g]) for g, n in counted.items()}, settings
         )
         params = params.with_lengths(
             {

@@ -32,6 +32,19 @@ def tree_digest(path: Path) -> str:
     return h.hexdigest()
 
 
+def tree_stat(path: Path) -> str:
+    """A cheap fingerprint of a file or directory: names, sizes and modification times.
+    When it is unchanged the content is taken to be (as make and rsync do), so that a
+    fleet's old logs are not read again every night to learn that they are old."""
+    path = Path(path)
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+    parts = []
+    for f in files:
+        st = f.stat()
+        parts += [str(f.relative_to(path)) if f != path else "", str(st.st_size), str(st.st_mtime_ns)]
+    return digest_strings(parts)
+
+
 def digest_strings(parts: Iterable[str]) -> str:
     """SHA-256 of a sequence of strings, each length-prefixed so that joins cannot collide."""
     h = hashlib.sha256()

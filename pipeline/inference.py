@@ -7,6 +7,7 @@ unknown); step t applies action_t, then weighs by the likelihood of step t's rep
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import NamedTuple
 
 import numpy as np
@@ -25,6 +26,7 @@ __all__ = [
     "forward_filter",
     "smooth",
     "log_likelihood",
+    "forward_blocks",
     "unexplained_steps",
 ]
 
@@ -168,16 +170,16 @@ def smooth(
     return Posterior(float(np.log(scale).sum()), alpha, gamma, scale)
 
 
-def unexplained_steps(
-    pomdp: Pomdp, params: ModelParams, trace: Trace, block: int = 1024
-) -> tuple[int, int]:
-    """Steps of a trace no state can explain, and the pieces the rest falls into, filtering
-    as Baum-Welch does (after an unexplained step the start pose is unknown again); in
-    O(block S) memory, whatever the trace's length."""
-    arrays = model_arrays(pomdp, params)
+def forward_blocks(
+    arrays: ModelArrays, trace: Trace, block: int = 1024
+) -> Iterator[tuple[int, np.ndarray, np.ndarray, bool]]:
+    """Filter a trace block by block in O(block S) memory, as Baum-Welch does: after a step
+    that no state explains the pose is unknown again. Yields (t, alpha, scale, broken): the
+    filtered beliefs and scales of the explained steps from t on (perhaps none), and whether
+    the step after them is unexplained. The arrays are reused: read them before the next."""
     uniform = np.full(arrays.n_states, 1.0 / arrays.n_states)
     alpha, scale = np.empty((block, arrays.n_states)), np.empty(block)
-    belief, t, dropped, pieces, in_piece = uniform, 0, 0, 0, False
+    belief, t = uniform, 0
     while t < len(trace):
         b = min(block, len(trace) - t)
         lik = observation_table(arrays.sensor, arrays.combo_classes, trace.reports[t : t + b])
@@ -185,13 +187,22 @@ def unexplained_steps(
             arrays.row_ptr, arrays.dst, arrays.values, arrays.n_states,
             trace.actions[t : t + b], lik, arrays.combo, belief, alpha[:b], scale[:b],
         )
-        explained = b if failed < 0 else failed
-        if explained and not in_piece:
-            pieces, in_piece = pieces + 1, True
+        good = b if failed < 0 else failed
+        yield t, alpha[:good], scale[:good], failed >= 0
         if failed < 0:
             belief = alpha[b - 1].copy()
             t += b
         else:
-            dropped, in_piece, belief = dropped + 1, False, uniform
+            belief = uniform
             t += failed + 1
+
+
+def unexplained_steps(arrays: ModelArrays, trace: Trace, block: int = 1024) -> tuple[int, int]:
+    """Steps of a trace no state can explain, and the pieces the rest falls into."""
+    dropped, pieces, in_piece = 0, 0, False
+    for _, alpha, _, broken in forward_blocks(arrays, trace, block):
+        if len(alpha) and not in_piece:
+            pieces, in_piece = pieces + 1, True
+        if broken:
+            dropped, in_piece = dropped + 1, False
     return dropped, pieces

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.inference import model_arrays, observation_table
+from pipeline.inference import forward_blocks, model_arrays, observation_table
 from pipeline.kernels import forward_pass, viterbi_pass
 from pipeline.model import LengthBounds, ModelParams
 from pipeline.pomdp import Pomdp, compile_pomdp
@@ -99,28 +99,12 @@ def filtered(pomdp: Pomdp, params: ModelParams, trace: Trace) -> dict[str, np.nd
         "state_probability": np.full(n, np.nan), "entropy_bits": np.full(n, np.nan),
         "log_likelihood": np.full(n, np.nan),
     }
-    belief = np.full(arrays.n_states, 1.0 / arrays.n_states)
-    alpha, scale = np.empty((size, arrays.n_states)), np.empty(size)
-    t = 0
-    while t < n:
-        b = min(size, n - t)
-        lik = observation_table(arrays.sensor, arrays.combo_classes, trace.reports[t : t + b])
-        failed = forward_pass(
-            arrays.row_ptr, arrays.dst, arrays.values, arrays.n_states,
-            trace.actions[t : t + b], lik, arrays.combo, belief, alpha[:b], scale[:b],
-        )
-        good = b if failed < 0 else failed
-        if good:
-            s = summarise(alpha[:good], index)
+    for t, alpha, scale, _ in forward_blocks(arrays, trace, size):
+        if len(alpha):
+            s = summarise(alpha, index)
             for key in ("place", "probability", "state", "state_probability", "entropy_bits"):
-                out[key][t : t + good] = s[key]
-            out["log_likelihood"][t : t + good] = np.log(scale[:good])
-            belief = alpha[good - 1].copy()
-        if failed >= 0:
-            belief = np.full(arrays.n_states, 1.0 / arrays.n_states)
-            t += failed + 1
-        else:
-            t += b
+                out[key][t : t + len(alpha)] = s[key]
+            out["log_likelihood"][t : t + len(alpha)] = np.log(scale)
     return out
 
 
@@ -196,8 +180,9 @@ def prune_model(
     pomdp: Pomdp, params: ModelParams, mass: float = 1e-3
 ) -> tuple[Pomdp, ModelParams]:
     """Drop the chains of each group's lowest and highest lengths while together they have
-    less than `mass` of its probability (an open-ended top keeps standing for the longer
-    lengths); the rest of the distribution is renormalised."""
+    less than `mass` of its probability; the rest of the distribution is renormalised.
+    A range whose top was dropped is closed: stretching the new top's self-transition over
+    lengths just ruled out would take probability from the lengths that stay."""
     bounds, lengths = {}, {}
     for group, b in pomdp.bounds.items():
         p = np.asarray(params.lengths[group], dtype=float)
@@ -206,13 +191,9 @@ def prune_model(
             lo += 1
         while hi > lo and p[hi:].sum() < mass / 2:
             hi -= 1
-        open_ended = b.open_ended and (hi == len(p) - 1 or p[hi + 1 :].sum() > 0)
+        open_ended = b.open_ended and hi == len(p) - 1
         lmax = b.lmin + hi
-        if open_ended and lmax < 2:
-            lmax, hi = 2, 2 - b.lmin
-        kept = p[lo : hi + 1].copy()
-        if open_ended and hi < len(p) - 1:
-            kept[-1] += p[hi + 1 :].sum()  # the new top stands for every longer length
+        kept = p[lo : hi + 1]
         bounds[group] = LengthBounds(b.lmin + lo, lmax, open_ended)
         lengths[group] = kept / kept.sum()
     pruned = compile_pomdp(pomdp.topomap, bounds, q=pomdp.q, corridor_model=pomdp.corridor_model)

@@ -20,7 +20,7 @@ from pipeline.tables import make_table, table_schema
 from pipeline.topomap import Heading
 from pipeline.traces import Trace
 
-__all__ = ["PlaceIndex", "place_index", "summarise", "posteriors_table"]
+__all__ = ["PlaceIndex", "summarise", "posteriors_table"]
 
 
 class PlaceIndex:
@@ -40,10 +40,6 @@ class PlaceIndex:
         self.onehot = sparse.csr_matrix(
             (np.ones(n), (np.arange(n), self.place)), shape=(n, len(self.names))
         )
-
-
-def place_index(pomdp: Pomdp) -> PlaceIndex:
-    return PlaceIndex(pomdp)
 
 
 def summarise(gamma: np.ndarray, index: PlaceIndex) -> dict[str, np.ndarray]:
@@ -68,7 +64,7 @@ def posteriors_table(
     pomdp: Pomdp, params: ModelParams, traces: list[Trace], run_id: str
 ) -> pa.Table:
     """The `posteriors` table of some logs (one trace per log) under a learned model."""
-    index = place_index(pomdp)
+    index = PlaceIndex(pomdp)
     arrays = model_arrays(pomdp, params)
     cols: dict[str, list] = {n: [] for n in table_schema("posteriors").names}
     headings = np.array([h.name for h in Heading], dtype=object)

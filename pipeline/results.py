@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from pipeline.grow_bw import LearnResult, length_guess
+from pipeline.grow_bw import LearnResult, LearnSettings, length_guess
 from pipeline.model import Action, LengthBounds, ModelParams, Outcome, Report, Sensor, SensorClass
+from pipeline.pomdp import Pomdp
 from pipeline.tables import make_table
 
 __all__ = [
@@ -42,9 +43,9 @@ def most_probable_length(pmf: np.ndarray, bounds: LengthBounds, q: float) -> tup
     return bounds.lmin + k, float(exact[k])
 
 
-def corridors_table(result: LearnResult, run_id: str = "") -> pa.Table:
+def corridors_table(pomdp: Pomdp, params: ModelParams, settings: LearnSettings, run_id: str = "") -> pa.Table:
     """One row per corridor; `sketch_m` is the map's guess that informed the prior."""
-    topomap, pomdp, params = result.pomdp.topomap, result.pomdp, result.params
+    topomap = pomdp.topomap
     rows: dict[str, list] = {k: [] for k in (
         "corridor", "grp", "learned_length_m", "probability", "min_m", "max_m", "open_ended",
         "sketch_m",
@@ -61,13 +62,14 @@ def corridors_table(result: LearnResult, run_id: str = "") -> pa.Table:
         rows["min_m"].append(bounds.lmin)
         rows["max_m"].append(bounds.lmax)
         rows["open_ended"].append(bounds.open_ended)
-        guess = length_guess(group, result.settings)
+        guess = length_guess(group, settings)
         rows["sketch_m"].append(None if guess is None else guess[0])
     return make_table("corridors", rows)
 
 
-def corridor_lengths_table(result: LearnResult, run_id: str = "") -> pa.Table:
-    topomap, pomdp, params = result.pomdp.topomap, result.pomdp, result.params
+def corridor_lengths_table(pomdp: Pomdp, params: ModelParams, run_id: str = "") -> pa.Table:
+    """One row per corridor and possible length: the length distribution of its group."""
+    topomap = pomdp.topomap
     rows: dict[str, list] = {k: [] for k in ("run_id", "corridor", "length_m", "probability", "open_ended")}
     for name in topomap.corridors:
         group = topomap.group_of(name).name
@@ -82,6 +84,7 @@ def corridor_lengths_table(result: LearnResult, run_id: str = "") -> pa.Table:
 
 
 def sensor_model_table(params: ModelParams, run_id: str = "") -> pa.Table:
+    """p(report | sensor, true class), a row each."""
     rows: dict[str, list] = {k: [] for k in ("run_id", "sensor", "truth", "report", "probability")}
     for sensor in Sensor:
         for cls in SensorClass:
@@ -95,6 +98,7 @@ def sensor_model_table(params: ModelParams, run_id: str = "") -> pa.Table:
 
 
 def actuator_model_table(params: ModelParams, run_id: str = "") -> pa.Table:
+    """p(outcome | action), a row each."""
     rows: dict[str, list] = {k: [] for k in ("run_id", "action", "outcome", "probability")}
     for action in Action:
         for outcome in Outcome:

@@ -19,6 +19,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from pipeline.errors import TableError
 from schemas import SCHEMA_DIR
 
 __all__ = [
@@ -153,11 +154,17 @@ def write_table(table: pa.Table, path: Path, row_group_size: int | None = None) 
 
 
 def read_table(name: str, path: Path) -> pa.Table:
-    """Read a Parquet table and check it has table `name`'s columns (extra ones are kept)."""
-    table = pq.read_table(path)
+    """Read a Parquet table and check it has table `name`'s columns (extra ones are kept);
+    a `TableError` naming the file if it cannot."""
+    try:
+        table = pq.read_table(path)
+    except FileNotFoundError:
+        raise TableError(f"{path}: no such file") from None
+    except (OSError, pa.ArrowException) as err:
+        raise TableError(f"{path}: not a readable {name} table ({' '.join(str(err).split())})") from err
     schema = table_schema(name)
     missing = [n for n in schema.names if n not in table.column_names]
     if missing:
         msg = f"{path}: not a {name} table: missing column(s) {', '.join(missing)}"
-        raise ValueError(msg)
+        raise TableError(msg)
     return table

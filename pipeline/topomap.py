@@ -32,6 +32,7 @@ __all__ = [
     "parse_map",
     "read_yaml",
     "format_key_path",
+    "schema_message",
     "map_to_spec",
 ]
 
@@ -172,7 +173,7 @@ def _describe(value: Any) -> str:
     return repr(value)
 
 
-def _schema_message(err: jsonschema.ValidationError) -> str:
+def schema_message(err: jsonschema.ValidationError) -> str:
     """One readable sentence for a JSON Schema violation."""
     v, inst = err.validator, err.instance
     if v == "enum":
@@ -276,7 +277,7 @@ def parse_map(data: Any, source: str = "<map>") -> TopoMap:
     errors = list(_topomap_validator().iter_errors(data))
     if errors:
         err = jsonschema.exceptions.best_match(errors)
-        raise _fail(source, err.absolute_path, _schema_message(err))
+        raise _fail(source, err.absolute_path, schema_message(err))
 
     nodes: dict[str, Node] = {}
     for name, spec in data["nodes"].items():

@@ -17,7 +17,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from pipeline.errors import ReportsError
-from pipeline.model import N_SENSORS, Action, Report, Sensor
+from pipeline.model import N_ACTIONS, N_REPORTS, N_SENSORS, Action, Report, Sensor
 from pipeline.tables import make_table, table_schema
 
 __all__ = [
@@ -64,6 +64,16 @@ class Trace:
         usable = np.asarray(self.usable, dtype=bool)
         if usable.size == 0:
             usable = np.ones(len(actions), dtype=bool)
+        if t_ns.shape != actions.shape or usable.shape != actions.shape:
+            msg = f"trace {self.name}: {len(actions)} actions but {len(t_ns)} times and {len(usable)} usable flags"
+            raise ValueError(msg)
+        # the compiled kernels index by these codes unchecked: a bad one must not get there
+        if actions.size and not (0 <= actions.min() and actions.max() < N_ACTIONS):
+            msg = f"trace {self.name}: action codes must lie in [0, {N_ACTIONS})"
+            raise ValueError(msg)
+        if reports.size and not (NO_READING <= reports.min() and reports.max() < N_REPORTS):
+            msg = f"trace {self.name}: report codes must lie in [{NO_READING}, {N_REPORTS})"
+            raise ValueError(msg)
         object.__setattr__(self, "actions", actions)
         object.__setattr__(self, "reports", reports)
         object.__setattr__(self, "t_ns", t_ns)
@@ -154,9 +164,11 @@ def _split_by_log(table: pa.Table, source: str) -> dict[str, _Columns]:
     )
     names = pc.unique(table["log_id"])
     which = pc.index_in(table["log_id"], value_set=names).to_numpy(zero_copy_only=False)
+    order = np.argsort(which, kind="stable")  # each log's rows together, in table order
+    starts = np.searchsorted(which[order], np.arange(len(names) + 1))
     out = {}
     for k, log_id in enumerate(names.to_pylist()):
-        rows = np.flatnonzero(which == k)
+        rows = order[starts[k] : starts[k + 1]]
         out[str(log_id)] = _Columns(step[rows], actions[rows], reports[rows], t_ns[rows], usable[rows])
     return out
 

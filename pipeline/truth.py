@@ -19,17 +19,17 @@ def load_truth(path: Path | str, topomap: TopoMap | None = None) -> dict[str, in
     its equality groups and hard bounds."""
     path = Path(path)
     try:
-        with path.open(newline="", encoding="utf-8") as f:
-            rows = list(csv.reader(f))
+        with path.open(newline="", encoding="utf-8-sig") as f:
+            reader = csv.reader(f)
+            rows = [(reader.line_num, r) for r in reader if r and any(cell.strip() for cell in r)]
     except FileNotFoundError:
         raise TruthError(f"{path}: no such file") from None
     except (OSError, UnicodeDecodeError) as err:
         raise TruthError(f"{path}: cannot read: {err}") from err
-    rows = [r for r in rows if r and any(cell.strip() for cell in r)]
-    if not rows or [c.strip() for c in rows[0]] != ["corridor", "length_m"]:
-        raise TruthError(f"{path}: line 1: expected the header 'corridor,length_m'")
+    if not rows or [c.strip() for c in rows[0][1]] != ["corridor", "length_m"]:
+        raise TruthError(f"{path}: line {rows[0][0] if rows else 1}: expected the header 'corridor,length_m'")
     truth: dict[str, int] = {}
-    for line, row in enumerate(rows[1:], start=2):
+    for line, row in rows[1:]:
         if len(row) != 2:
             raise TruthError(f"{path}: line {line}: expected 2 fields, got {len(row)}")
         name, value = row[0].strip(), row[1].strip()

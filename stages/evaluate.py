@@ -5,11 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from pipeline.errors import GrowbwError
 from pipeline.evaluate import Evaluation, evaluate_corridors
-from pipeline.tables import write_table
+from pipeline.tables import read_table, write_table
 from pipeline.truth import load_truth
 
 __all__ = ["evaluate_run"]
@@ -20,7 +19,7 @@ def _read(run_dir: Path, name: str) -> pa.Table:
     if not path.exists():
         msg = f"{run_dir}: not a learned run: {name}.parquet is missing (run growbw learn first)"
         raise GrowbwError(msg)
-    return pq.read_table(path)
+    return read_table(name, path)
 
 
 def evaluate_run(run_dir: Path, truth_path: Path, tolerance_m: int = 0) -> Evaluation:

@@ -15,7 +15,7 @@ import pyarrow as pa
 from pipeline.errors import ReportsError
 from pipeline.grow_bw import LearnResult, LearnSettings, learn
 from pipeline.hashing import digest_strings, file_digest
-from pipeline.inference import unexplained_steps
+from pipeline.inference import model_arrays, unexplained_steps
 from pipeline.posteriors import posteriors_table
 from pipeline.logs import TopicOverride
 from pipeline.results import (
@@ -59,7 +59,7 @@ class LearnOutcome:
             return f"run {self.run_id}: up to date"
         r = self.result
         lines = [f"{'corridor':<12} {'learned':>7} {'p':>5} {'sketch':>6}  range"]
-        for row in corridors_table(r, self.run_id).to_pylist():
+        for row in corridors_table(r.pomdp, r.params, r.settings, self.run_id).to_pylist():
             sketch = "" if row["sketch_m"] is None else f"{row['sketch_m']:g}"
             top = f"{row['max_m']}+" if row["open_ended"] else f"{row['max_m']}"
             lines.append(
@@ -123,9 +123,13 @@ def learn_reports(
     result = learn(topomap, traces, settings, progress=progress)
     info = RunInfo(run_id=run_id, seed=settings.seed, peak_rss_mb=peak_rss_mb())
     out_dir.mkdir(parents=True, exist_ok=True)
+    # from here until the new stamp the directory holds no complete run; the old run's
+    # scores belong to it alone
+    for stale in (STAMP, "metrics.parquet"):
+        (out_dir / stale).unlink(missing_ok=True)
     tables = {
-        "corridors": corridors_table(result, run_id),
-        "corridor_lengths": corridor_lengths_table(result, run_id),
+        "corridors": corridors_table(result.pomdp, result.params, settings, run_id),
+        "corridor_lengths": corridor_lengths_table(result.pomdp, result.params, run_id),
         "sensor_model": sensor_model_table(result.params, run_id),
         "actuator_model": actuator_model_table(result.params, run_id),
         "rounds": rounds_table(result, run_id),
@@ -146,11 +150,12 @@ def usage_table(
 ) -> pa.Table:
     """Per log: its steps, the usable ones, those the final model cannot explain, the rest."""
     rows: dict[str, list] = {n: [] for n in table_schema("usage").names}
+    arrays = model_arrays(result.pomdp, result.params)
     for log in logs:
         usable = sum(len(p) for p in pieces[log.name])
         unexplained, parts = 0, 0
         for piece in pieces[log.name]:
-            dropped, n = unexplained_steps(result.pomdp, result.params, piece)
+            dropped, n = unexplained_steps(arrays, piece)
             unexplained, parts = unexplained + dropped, parts + n
         used = usable - unexplained
         for name, value in (

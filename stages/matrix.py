@@ -1,6 +1,7 @@
 """`make matrix`: every example building x sensor x container, simulated, learned, scored.
 
-    python -m stages.matrix [--seeds 3] [--coverage 1 2] [--buildings ...] [--out DIR] [--jobs 2]
+    python -m stages.matrix [--seeds 3] [--coverage 1 2] [--buildings ...] [--sensors ...]
+        [--containers ...] [--jobs 2] [--json FILE]
 
 Each run simulates a log with `growbw simulate`'s stage, learns it with `growbw learn`'s
 (ingest, discretise, GROW-BW) and scores it with `growbw evaluate`'s. Also checks that one

@@ -33,14 +33,14 @@ import duckdb
 import numpy as np
 import pyarrow as pa
 
-from pipeline.catalog import connect_catalog, register_runs
+from pipeline.catalog import DEFAULT_CATALOG, connect_catalog, register_runs
 from pipeline.errors import GrowbwError, LogError
 from pipeline.export import write_model_json
-from pipeline.fleet import FleetState, NightResult, Runner, learn_night, night_estimates, read_state, write_state
+from pipeline.fleet import FleetParams, FleetState, NightResult, Runner, learn_night, night_estimates, read_state, write_state
 from pipeline.grow_bw import LearnSettings
-from pipeline.hashing import tree_digest
-from pipeline.model import Action, Outcome, Report, Sensor, SensorClass
-from pipeline.results import exact_length_probabilities
+from pipeline.hashing import tree_digest, tree_stat
+from pipeline.model import ModelParams
+from pipeline.results import actuator_model_table, corridor_lengths_table, corridors_table, sensor_model_table
 from pipeline.tables import atomic_replace, make_table, temporary_dir_beside, write_table
 from pipeline.topomap import TopoMap, load_map
 from pipeline.traces import Trace, read_reports
@@ -55,6 +55,7 @@ _SCHEMA = """
 CREATE TABLE IF NOT EXISTS fleet_logs (
     site VARCHAR, source_digest VARCHAR, path VARCHAR, robot VARCHAR, night VARCHAR,
     status VARCHAR, log_id VARCHAR, reports VARCHAR, error VARCHAR, version INTEGER,
+    stat VARCHAR,
     PRIMARY KEY (site, source_digest));
 CREATE TABLE IF NOT EXISTS fleet_versions (
     site VARCHAR, version INTEGER, night VARCHAR, directory VARCHAR, logs INTEGER,
@@ -155,15 +156,20 @@ class NightlyOutcome:
 
 
 def _register(con: duckdb.DuckDBPyConnection, site: str, logs: Sequence[FleetLog]) -> int:
-    """Record logs not seen before (by content); their count."""
+    """Record logs not seen before (by content); their count. A log whose path, sizes and
+    times are as recorded is known without reading it."""
+    seen = set(con.execute("SELECT path, stat FROM fleet_logs WHERE site = ?", [site]).fetchall())
     new = 0
     for log in logs:
-        digest = tree_digest(log.path) if log.path.exists() else f"missing:{log.path}"
+        stat = tree_stat(log.path)
+        if (str(log.path), stat) in seen:
+            continue
+        digest = tree_digest(log.path)
         known = con.execute("SELECT 1 FROM fleet_logs WHERE site = ? AND source_digest = ?", [site, digest]).fetchone()
         if known is None:
             con.execute(
-                "INSERT INTO fleet_logs VALUES (?, ?, ?, ?, ?, 'new', NULL, NULL, NULL, NULL)",
-                [site, digest, str(log.path), log.robot, log.night],
+                "INSERT INTO fleet_logs VALUES (?, ?, ?, ?, ?, 'new', NULL, NULL, NULL, NULL, ?)",
+                [site, digest, str(log.path), log.robot, log.night, stat],
             )
             new += 1
     return new
@@ -251,46 +257,41 @@ def _health(
 
 
 def _version_tables(
-    site: str, version: int, night: str, topomap: TopoMap, result: NightResult, health: list[dict]
+    site: str, version: int, night: str, result: NightResult, health: list[dict], settings: LearnSettings
 ) -> dict[str, pa.Table]:
+    """A version's tables: those of a learned run, robot models tagged with their robot."""
     run_id = f"{site}/v{version}"
-    pomdp, state = result.pomdp, result.state
-    corridors: dict[str, list] = {k: [] for k in ("run_id", "corridor", "grp", "learned_length_m", "probability", "min_m", "max_m", "open_ended", "sketch_m")}
-    lengths: dict[str, list] = {k: [] for k in ("run_id", "corridor", "length_m", "probability", "open_ended")}
-    for name, corridor in topomap.corridors.items():
-        group = topomap.group_of(name).name
-        b = pomdp.bounds[group]
-        exact = exact_length_probabilities(state.params.lengths[group], b, pomdp.q)
-        k = int(np.argmax(exact))
-        for key, v in (("run_id", run_id), ("corridor", name), ("grp", group), ("learned_length_m", b.lmin + k),
-                       ("probability", float(exact[k])), ("min_m", b.lmin), ("max_m", b.lmax),
-                       ("open_ended", b.open_ended), ("sketch_m", corridor.sketch_m)):
-            corridors[key].append(v)
-        for j, length in enumerate(b.lengths):
-            for key, v in (("run_id", run_id), ("corridor", name), ("length_m", int(length)),
-                           ("probability", float(state.params.lengths[group][j])),
-                           ("open_ended", bool(b.open_ended and length == b.lmax))):
-                lengths[key].append(v)
-    sensor: dict[str, list] = {k: [] for k in ("run_id", "site", "version", "night", "robot", "sensor", "truth", "report", "probability")}
-    actuator: dict[str, list] = {k: [] for k in ("run_id", "site", "version", "night", "robot", "action", "outcome", "probability")}
-    for robot in sorted(result.counts):
-        for s in Sensor:
-            for c in SensorClass:
-                for r in Report:
-                    for key, v in zip(sensor, (run_id, site, version, night, robot, s.label, c.label, r.label, float(state.params.sensor[robot][s, c, r]))):
-                        sensor[key].append(v)
-        for a in Action:
-            for o in Outcome:
-                for key, v in zip(actuator, (run_id, site, version, night, robot, a.label, o.label, float(state.params.actuator[robot][a, o]))):
-                    actuator[key].append(v)
+    pomdp, params = result.pomdp, result.state.params
+    tag = {"site": site, "version": version, "night": night}
+
+    def per_robot(name: str, table_of: Callable[[ModelParams, str], pa.Table]) -> pa.Table:
+        columns: dict[str, list] = {}
+        for robot in sorted(result.counts):
+            rows = table_of(params.for_robot(robot), run_id).to_pydict()
+            n = len(rows["run_id"])
+            for key, values in {**rows, **{k: [v] * n for k, v in {**tag, "robot": robot}.items()}}.items():
+                columns.setdefault(key, []).extend(values)
+        return make_table(name, columns)
+
     health_cols = {k: [h[k] for h in health] for k in ("site", "version", "night", "robot", "steps", "sensor_moved", "actuator_moved", "sensor_from_fleet", "actuator_from_fleet", "flagged")}
+    site_model = fleet_model(params, sorted(result.counts))
     return {
-        "corridors": make_table("corridors", corridors),
-        "corridor_lengths": make_table("corridor_lengths", lengths),
-        "robot_sensor_model": make_table("robot_sensor_model", sensor),
-        "robot_actuator_model": make_table("robot_actuator_model", actuator),
+        "corridors": corridors_table(pomdp, site_model, settings, run_id),
+        "corridor_lengths": corridor_lengths_table(pomdp, site_model, run_id),
+        "robot_sensor_model": per_robot("robot_sensor_model", sensor_model_table),
+        "robot_actuator_model": per_robot("robot_actuator_model", actuator_model_table),
         "fleet_health": make_table("fleet_health", {"run_id": [run_id] * len(health), **health_cols}),
     }
+
+
+def fleet_model(params: FleetParams, robots: Sequence[str]) -> ModelParams:
+    """The site's model for navigation code that knows no robot: the shared lengths, and
+    the robots' sensor and actuator models averaged (each row still sums to one)."""
+    return ModelParams(
+        params.lengths,
+        np.mean([params.sensor[r] for r in robots], axis=0),
+        np.mean([params.actuator[r] for r in robots], axis=0),
+    )
 
 
 def _learn_nights(
@@ -320,10 +321,9 @@ def _learn_nights(
             built = scratch / target.name
             built.mkdir()
             write_state(built / "state.json", result.state)
-            for name, table in _version_tables(site, version, night, topomap, result, health).items():
+            for name, table in _version_tables(site, version, night, result, health, settings).items():
                 write_table(table, built / f"{name}.parquet")
-            fleet_mean = result.state.params.for_robot(sorted(result.counts)[0])
-            write_model_json(built / "model.json", result.pomdp, fleet_mean)
+            write_model_json(built / "model.json", result.pomdp, fleet_model(result.state.params, list(result.counts)))
             atomic_replace(built, target, scratch)
         finally:
             shutil.rmtree(scratch, ignore_errors=True)
@@ -347,7 +347,7 @@ def nightly(
     site: str,
     map_path: Path | None = None,
     workspace: Path | None = None,
-    catalog: Path = Path("data") / "derived" / "growbw.duckdb",
+    catalog: Path = DEFAULT_CATALOG,
     scheduler: str | None = None,
     workers: int | None = None,
     settings: LearnSettings | None = None,
@@ -357,9 +357,15 @@ def nightly(
 ) -> NightlyOutcome:
     """Run the site's nightly batch over a fleet directory."""
     say = progress or (lambda _: None)
+    fleet_dir, catalog = fleet_dir.resolve(), catalog.resolve()  # the catalog outlives the working directory
     map_path = map_path or fleet_dir / "map.yaml"
     topomap = load_map(map_path)
-    workspace = workspace or catalog.parent / "fleet"
+    workspace = (workspace or catalog.parent / "nightly").resolve()
+    if workspace.is_relative_to(fleet_dir) or fleet_dir.is_relative_to(workspace):
+        raise GrowbwError(
+            f"{workspace}: the workspace and the fleet {fleet_dir} must not contain each other "
+            "(derived data would be taken for logs); pass --out or --catalog elsewhere"
+        )
     settings = settings or LearnSettings()
     outcome = NightlyOutcome()
     with catalog_lock(catalog, wait, say):

@@ -12,13 +12,12 @@ import html
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import pyarrow.parquet as pq
 from ruamel.yaml import YAML
 
 from pipeline.export import write_foxglove_map, write_model_json
 from pipeline.grow_bw import LearnResult
 from pipeline.plots import bounds_figure, entropy_figure, lengths_figure, map_figure, save_figure
-from pipeline.tables import atomic_write_text
+from pipeline.tables import atomic_write_text, read_table
 from pipeline.topomap import TopoMap, load_map, map_to_spec
 from pipeline.truth import load_truth
 
@@ -37,7 +36,7 @@ def write_map_copy(run_dir: Path, topomap: TopoMap) -> Path:
 
 def _rows(run_dir: Path, name: str) -> list[dict]:
     path = run_dir / f"{name}.parquet"
-    return pq.read_table(path).to_pylist() if path.exists() else []
+    return read_table(name, path).to_pylist() if path.exists() else []
 
 
 def write_pictures(run_dir: Path, topomap: TopoMap, truth: Mapping[str, int] | None = None) -> list[Path]:

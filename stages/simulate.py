@@ -40,7 +40,8 @@ from pipeline.topomap import Heading, load_map
 from pipeline.truth import load_truth
 from pipeline.world import CORRIDOR, World, build_world
 
-__all__ = ["ROUTE_SCHEMA", "SimulationSummary", "route_path_for", "write_events", "route_table", "simulate_log"]
+__all__ = [
+    "format_for", "ROUTE_SCHEMA", "SimulationSummary", "route_path_for", "write_events", "route_table", "simulate_log"]
 
 ROUTE_SCHEMA = table_schema("route")
 
@@ -155,6 +156,23 @@ class _Totals:
             self.stop_ns = traj.stop_ns
             self.distance_m = float(traj.s_m[-1] + traj.v_mps[-1] * traj.dt_ns * 1e-9)
             yield chunk
+
+
+_SUFFIX_OF_FORMAT = {"mcap": ".mcap", "ros1": ".bag", "ros2": "", "ros2db3": ""}
+
+
+def format_for(out_path: Path, fmt: str | None) -> str:
+    """The container to write: `fmt`, or the one `out_path`'s name says; a one-line error
+    when the two disagree (a .bag that holds MCAP would fool every tool that opens it)."""
+    suffix = Path(out_path).suffix
+    if fmt is None:
+        guessed = {".mcap": "mcap", ".bag": "ros1", "": "ros2"}.get(suffix)
+        if guessed is None:
+            raise GrowbwError(f"--out {out_path}: name a .mcap or .bag file or a directory, or give --format")
+        return guessed
+    if fmt in _SUFFIX_OF_FORMAT and suffix in (".mcap", ".bag") and suffix != _SUFFIX_OF_FORMAT[fmt]:
+        raise GrowbwError(f"--out {out_path}: a {fmt} log is not a {suffix} file")
+    return fmt
 
 
 def _check_options(coverage: int, sensor: str, fmt: str) -> None:

@@ -70,3 +70,49 @@ def test_a_file_that_is_not_a_catalog(tmp_path):
     bad.write_text("not a database")
     with pytest.raises(GrowbwError, match="x.duckdb: cannot open the catalog"):
         register_runs(bad, [tmp_path])
+
+
+def test_runs_inside_runs_count_once_and_a_vanished_run_breaks_nothing(two_runs, tmp_path):
+    import shutil
+
+    root, _ = two_runs
+    tree = tmp_path / "tree"
+    shutil.copytree(root / "run1", tree / "a")
+    shutil.copytree(root / "run2", tree / "a" / "nested")
+    shutil.copytree(root / "run2", tree / "b")
+    catalog = tmp_path / "cat.duckdb"
+    register_runs(catalog, [tree / "a", tree / "a" / "nested", tree / "b"])
+    count = lambda: CliRunner().invoke(app, ["query", str(catalog), "select count(*) as n from runs"])  # noqa: E731
+    assert count().output.split() == ["n", "3"]
+    shutil.rmtree(tree / "b")
+    after = count()
+    assert after.exit_code == 0, after.output
+    assert after.output.split() == ["n", "2"]
+    with duckdb.connect(str(catalog), read_only=True) as con:  # and for the plain client too
+        assert con.execute("select count(*) from runs").fetchone()[0] == 2
+
+
+def test_a_table_is_not_a_catalog(two_runs):
+    root, _ = two_runs
+    r = CliRunner().invoke(app, ["query", str(root / "run1" / "corridors.parquet"), "select 1"])
+    assert r.exit_code == 2 and "corridors.parquet: a table, not a run directory or a catalog" in r.output
+
+
+def readme_queries(after: str) -> list[str]:
+    """The SQL statements of the README's first ```sql block after the heading `after`."""
+    import re
+
+    from tests.conftest import ROOT
+
+    text = (ROOT / "README.md").read_text()
+    block = re.search(r"```sql\n(.*?)```", text[text.index(after):], flags=re.S).group(1)
+    return [q.strip() for q in re.sub(r"--[^\n]*", "", block).split(";") if q.strip()]
+
+
+def test_the_readme_s_queries_run_on_a_catalog(two_runs):
+    _, catalog = two_runs
+    queries = readme_queries("### Asking questions")
+    assert len(queries) >= 6
+    with duckdb.connect(str(catalog), read_only=True) as con:
+        answered = [con.execute(q).fetchall() for q in queries]
+    assert sum(bool(rows) for rows in answered) >= len(queries) - 2  # most say something

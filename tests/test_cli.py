@@ -91,6 +91,16 @@ def test_bad_reports_and_truth(tmp_path, learned):
     assert r.exit_code == 2 and r.output.strip() == f"{truth}: line 2: length_m 'four' is not a whole number"
     r = CliRunner().invoke(app, ["learn", str(learned / "reports.parquet"), "--map", str(MAP), "--out", str(tmp_path / "o"), "--algorithm", "em"])
     assert r.exit_code == 2 and "--algorithm: 'em' is not one of grow-bw, bw" in r.output
+    r = CliRunner().invoke(app, ["learn", str(learned / "reports.parquet"), "--map", str(MAP), "--out", str(tmp_path / "o"), "--min-m", "10", "--max-m", "5"])
+    assert r.exit_code == 2 and "--max-m 5 is below --min-m 10" in r.output
+    r = CliRunner().invoke(app, ["learn", str(learned / "reports.parquet"), "--map", str(MAP), "--out", str(truth)])
+    assert r.exit_code == 2 and "is a file" in r.output
+    broken = tmp_path / "broken_run"
+    broken.mkdir()
+    for name in ("corridors", "runs"):
+        (broken / f"{name}.parquet").write_bytes(b"PAR1 garbage")
+    r = CliRunner().invoke(app, ["evaluate", str(broken), "--truth", str(TRUTH)])
+    assert r.exit_code == 2 and "corridors.parquet: not a readable corridors table" in r.output
 
 
 def test_memory_bound_is_enforced(tmp_path, learned):

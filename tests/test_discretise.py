@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from pipeline.discretise import Odometry, RayBatch, discretise
 from pipeline.model import Action, Report
@@ -163,3 +164,9 @@ def test_a_stretch_in_an_open_area_is_not_usable():
     out = discretise(odometry, laser(odometry, walls=hall))
     assert out.usable[:5].all()  # the corridor
     assert not out.usable[9:14].any()  # deep in the hall
+
+
+def test_a_one_shot_iterator_of_rays_is_refused():
+    odometry = drive([("go", 4.0)])
+    with pytest.raises(TypeError, match="read only once"):
+        discretise(odometry, iter(laser(odometry)))

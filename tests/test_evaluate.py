@@ -41,6 +41,8 @@ def test_truth_must_match_the_run():
         ("corridor,length_m\nc1,4,5\n", "line 2: expected 2 fields, got 3"),
         ("corridor,length_m\nc1,0\n", "line 2: length_m 0 must be at least 1"),
         ("corridor,length_m\nc1,4\nc1,5\n", "line 3: corridor 'c1' is listed twice"),
+        ("corridor,length_m\n\nc1,4\n\nc2,x\n", "line 5: length_m 'x' is not a whole number"),
+        ("\ufeffcorridor,length_m\nc1,-3\n", "line 2: length_m -3 must be at least 1"),
     ],
 )
 def test_truth_file_errors(tmp_path, text, message):

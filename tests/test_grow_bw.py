@@ -15,6 +15,7 @@ from pipeline.grow_bw import (
     raise_floors,
     regrid_lengths,
 )
+from pipeline.inference import log_likelihood
 from pipeline.model import LengthBounds
 from pipeline.sampling import sample_traces
 from pipeline.topomap import parse_map
@@ -143,3 +144,17 @@ def test_floors_rise_above_lengths_the_traces_never_took():
     assert which == ("c1",) and raised["c1"] == LengthBounds(6, 9)  # 1e-5 of 5.6 below 6; mode 7
     assert raised["c2"] == bounds["c2"]
     assert raise_floors(topomap, bounds, counts, LearnSettings(prune_mass=0))[1] == ()
+
+
+def test_out_of_rounds_the_model_still_fits_its_bounds(rng):
+    """The last allowed round wants to grow: a warning, and the model as fitted, not one
+    whose length distributions were already stretched to bounds it was never compiled on."""
+    topomap = two_corridor_map()
+    traces = [s.trace for s in sample_traces(topomap, {"c1": 7, "c2": 4}, rng, n_traces=1, coverage=2)]
+    settings = LearnSettings(grow=GrowSettings(max_rounds=1), use_xy=False)
+    with pytest.warns(UserWarning, match="stopped after 1 rounds"):
+        result = learn(topomap, traces, settings)
+    assert result.rounds[-1].grown
+    for g, pmf in result.params.lengths.items():
+        assert len(pmf) == result.pomdp.bounds[g].n_chains == result.rounds[-1].bounds[g].n_chains
+    assert np.isfinite(sum(log_likelihood(result.pomdp, result.params, t) for t in traces))

@@ -44,3 +44,25 @@ def test_a_room_visit_is_left_out_and_reported(tmp_path, koenig96, koenig96_trut
     assert first["steps"] == len(traces[0]) + 25 and first["usable_steps"] == len(traces[0])
     assert first["pieces"] == 2
     assert "in stretches the map cannot explain" in b.summary()
+
+
+def test_a_relearn_that_dies_midway_is_not_taken_for_the_old_run(tmp_path, koenig96, koenig96_truth, rng, monkeypatch):
+    import stages.learn as stage
+
+    traces = [s.trace for s in sample_traces(koenig96, koenig96_truth, rng, coverage=1)]
+    reports = write_table(traces_to_table(traces), tmp_path / "r.parquet")
+    map_path, out = EXAMPLES / "koenig96" / "map.yaml", tmp_path / "run"
+    first = learn_reports([reports], map_path, out, LearnSettings())
+    assert learn_reports([reports], map_path, out, LearnSettings()).result is None  # up to date
+
+    def dies(table, path, *args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(stage, "write_table", dies)
+    try:
+        learn_reports([reports], map_path, out, LearnSettings(algorithm="bw"))
+    except KeyboardInterrupt:
+        pass
+    monkeypatch.undo()
+    again = learn_reports([reports], map_path, out, LearnSettings())
+    assert again.result is not None and again.run_id == first.run_id

@@ -87,7 +87,23 @@ def test_pruning_drops_negligible_chains(koenig96):
     pruned, params = prune_model(pomdp, ModelParams(lengths, factory_sensor_model(), factory_actuator_model()), mass=1e-3)
     assert pruned.n_states < pomdp.n_states / 3
     for g, b in pruned.bounds.items():
-        assert (b.lmin, b.lmax, b.open_ended) == (7, 9, True) and params.lengths[g].sum() == pytest.approx(1.0)
+        # the top was dropped, so the range closes: the kept lengths keep their odds
+        assert (b.lmin, b.lmax, b.open_ended) == (7, 9, False)
+        assert params.lengths[g] == pytest.approx([0.2, 0.6, 0.2], rel=1e-3)
+
+
+def test_pruning_keeps_an_open_top_that_holds_mass(koenig96):
+    bounds = {g.name: LengthBounds(2, 9) for g in koenig96.groups}
+    pomdp = compile_pomdp(koenig96, bounds)
+    p = np.array([1e-6, 1e-6, 1e-6, 1e-6, 0.3, 0.3, 0.2, 0.2 - 4e-6])
+    from pipeline.model import ModelParams, factory_actuator_model, factory_sensor_model
+
+    pruned, params = prune_model(
+        pomdp, ModelParams({g.name: p for g in koenig96.groups}, factory_sensor_model(), factory_actuator_model())
+    )
+    for g, b in pruned.bounds.items():
+        assert (b.lmin, b.lmax, b.open_ended) == (6, 9, True)
+        assert params.lengths[g] == pytest.approx(p[4:] / p[4:].sum())
 
 
 def test_growbw_localize(tmp_path):

@@ -74,6 +74,11 @@ def test_two_nights_become_two_versions_and_a_rerun_changes_nothing(fleet, tmp_p
     assert done == reference  # deterministic
     assert [v[:3] for v in done["versions"]] == [(1, NIGHTS[0], 2), (2, NIGHTS[1], 2)]
     assert all(status == "learned" for _, _, status, _ in done["logs"])
+    from tests.test_catalog import readme_queries
+
+    with duckdb.connect(str(tmp_path / "cat.duckdb"), read_only=True) as con:
+        answered = [con.execute(q.replace("'hospital'", "'k96'")).fetchall() for q in readme_queries("## A fleet, every night")]
+    assert len(answered) >= 5 and sum(bool(rows) for rows in answered) >= len(answered) - 2
     mtimes = {p: p.stat().st_mtime_ns for p in (tmp_path / "ws").rglob("*") if p.is_file()}
     again = run_cli(fleet, tmp_path)
     assert again.returncode == 0 and "nothing new" in again.stdout
@@ -101,12 +106,42 @@ def test_a_new_night_warm_starts_from_the_last_version(fleet, tmp_path):
 def test_a_failing_log_is_recorded_and_the_others_go_on(fleet, tmp_path):
     (fleet / "r2" / NIGHTS[0] / "broken.mcap").write_bytes(b"\x89MCAP0\r\n not really")
     r = run_cli(fleet, tmp_path)
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 2, r.stderr  # the rest is learned, but somebody should look
     assert "1 failed" in r.stdout and "broken.mcap" in r.stdout
     with duckdb.connect(str(tmp_path / "cat.duckdb"), read_only=True) as con:
         (error,) = con.execute("SELECT error FROM fleet_logs WHERE status = 'failed'").fetchone()
     assert "broken.mcap" in error and "\n" not in error
     assert len(state(tmp_path)["versions"]) == 2
+    again = run_cli(fleet, tmp_path)  # recorded once, not failed again every night
+    assert again.returncode == 0 and "nothing new" in again.stdout
+
+
+def test_known_logs_are_not_read_again_and_paths_outlive_the_working_directory(fleet, tmp_path, monkeypatch):
+    import stages.nightly as stage
+
+    monkeypatch.chdir(tmp_path)
+    stage.nightly(Path("F"), "k96", catalog=Path("cat.duckdb"), distributed=False)
+    with duckdb.connect(str(tmp_path / "cat.duckdb"), read_only=True) as con:
+        paths = [Path(p) for row in con.execute("SELECT path, reports FROM fleet_logs").fetchall() for p in row]
+        (directory,) = con.execute("SELECT directory FROM fleet_versions WHERE version = 2").fetchone()
+    assert all(p.is_absolute() and p.exists() for p in [*paths, Path(directory)])
+    assert Path(directory).is_relative_to(tmp_path / "nightly")
+
+    def no_reading(path):
+        raise AssertionError(f"{path} was read again")
+
+    monkeypatch.setattr(stage, "tree_digest", no_reading)
+    monkeypatch.chdir(fleet / "r1")
+    assert stage.nightly(fleet, "k96", catalog=tmp_path / "cat.duckdb", distributed=False).new_logs == 0
+    monkeypatch.undo()
+    os.utime(fleet / "r1" / NIGHTS[0] / "run.mcap")  # touched, not changed: read, and still known
+    assert stage.nightly(fleet, "k96", catalog=tmp_path / "cat.duckdb", distributed=False).new_logs == 0
+
+
+def test_a_workspace_inside_the_fleet_is_refused(fleet, tmp_path):
+    r = run_cli(fleet, tmp_path, "--out", str(fleet / "derived"))
+    assert r.returncode == 2
+    assert r.stderr.strip().endswith("must not contain each other (derived data would be taken for logs); pass --out or --catalog elsewhere")
 
 
 @pytest.mark.parametrize("point", ["registered", "prepared:2", "written", "committed"])

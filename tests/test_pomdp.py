@@ -73,6 +73,9 @@ def test_exactly_l_forward_actions_cross_chain_l_both_ways():
             arrivals[steps] = state
         assert sorted(arrivals) == [2, 3, 4, 5, 6]
         assert set(arrivals.values()) == {node_state(pomdp, end, heading)}  # shared end state
+        assert pomdp.describe_state(node_state(pomdp, end, heading)) == f"{end} facing {heading.name}"
+        at = (lambda n: 1) if heading == Heading.E else (lambda n: n - 1)  # metres from c0's start, J0
+        assert {pomdp.describe_state(s) for s in first} == {f"c0 (chain {n}) at {at(n)} m facing {heading.name}" for n in range(2, 7)}
 
 
 def test_turning_around_inside_a_chain_stays_on_it():

@@ -103,6 +103,10 @@ def test_the_model_json_round_trips(run, tmp_path):
     (tmp_path / "bad.json").write_text(json.dumps(bad))
     with pytest.raises(ModelError, match="forward transitions do not match"):
         load_model_json(tmp_path / "bad.json")
+    del bad["map"]
+    (tmp_path / "no_map.json").write_text(json.dumps(bad))
+    with pytest.raises(ModelError, match=r"no_map.json: \(top level\): missing required key 'map'"):
+        load_model_json(tmp_path / "no_map.json")
     (tmp_path / "other.json").write_text('{"format": "something"}')
     with pytest.raises(ModelError, match="not a growbw-pomdp document"):
         load_model_json(tmp_path / "other.json")

@@ -25,7 +25,7 @@ from pipeline.simulator import (
 from pipeline.topomap import load_map
 from pipeline.truth import load_truth
 from pipeline.world import build_world
-from stages.simulate import ROUTE_SCHEMA, route_path_for, simulate_log
+from stages.simulate import ROUTE_SCHEMA, format_for, route_path_for, simulate_log
 
 SMALL_MAP = """\
 # small: an L of two corridors, a door opposite the corner's second corridor
@@ -138,3 +138,12 @@ def test_simulate_rejects_bad_options_and_truth(small, tmp_path):
     with pytest.raises(TruthError, match=rf"^{bad}: corridor \w+ does not close the loop"):
         simulate_log(EXAMPLES / "hospital" / "map.yaml", bad, tmp_path / "x.mcap", seed=0)
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_the_container_follows_the_log_s_name_unless_told():
+    assert [format_for(Path(p), None) for p in ("a.mcap", "a.bag", "a")] == ["mcap", "ros1", "ros2"]
+    assert format_for(Path("a"), "ros2db3") == "ros2db3"
+    with pytest.raises(GrowbwError, match="a ros1 log is not a .mcap file"):
+        format_for(Path("run.mcap"), "ros1")
+    with pytest.raises(GrowbwError, match="name a .mcap or .bag file or a directory, or give --format"):
+        format_for(Path("run.db3"), None)

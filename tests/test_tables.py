@@ -60,6 +60,17 @@ def test_reports_round_trip(rng):
     assert table["front"].null_count == int((np.concatenate([t.reports[:, 0] for t in traces]) == NO_READING).sum())
 
 
+@pytest.mark.parametrize(
+    ("actions", "reports", "problem"),
+    [([3], [[0, 0, 0]], "action codes"), ([-1], [[0, 0, 0]], "action codes"), ([0], [[0, 5, 0]], "report codes"), ([0], [[-2, 0, 0]], "report codes")],
+)
+def test_a_trace_with_codes_the_kernels_cannot_index_is_refused(actions, reports, problem):
+    with pytest.raises(ValueError, match=problem):
+        Trace("bad", actions, reports)
+    with pytest.raises(ValueError, match="times"):
+        Trace("short", [0, 1], [[0, 0, 0]] * 2, t_ns=[5])
+
+
 def test_reports_with_unknown_values_are_rejected():
     table = traces_to_table([Trace("a", [0, 1], [[0, 0, 0], [1, 1, 1]])])
     bad = table.set_column(table.schema.get_field_index("action"), "action", pa.array(["forward", "jump"]))
