@@ -840,6 +840,9 @@ def fleet_nights(sizes: BenchSizes, workdir: Path, progress: Progress) -> Measur
     nights = learning[2]
     ratio = nights[-1] / nights[0]
     out.checks.append(Check(f"learning night {len(nights)} / night 1 (2 workers)", ratio, "x", "about 1x (<= 1.5x)", ratio <= 1.5))
+    if len(nights) > 2:  # night 1 grows the model from nothing; later nights warm-start
+        out.checks.append(Check(f"  night {len(nights)} / night 2, both warm-started", nights[-1] / nights[1], "x", "", None))
+        out.notes.append("learning per night, 2 workers: " + ", ".join(f"{s:.2f} s" for s in nights))
     out.figures.update(wall_s=walls, night_learning_s=learning)
     return out
 

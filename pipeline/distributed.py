@@ -1,26 +1,29 @@
 """Scale-out on Dask (`dask.distributed`): a cluster of this machine's cores, or one that
 already runs (`tcp://HOST:8786`). The compiled model goes to every worker once per
-Baum-Welch call; each E-step task is one trace and returns its pooled counts, which are
-summed for the M-step. Workers share the file system with the driver (as on one machine,
-or a cluster over NFS): ingest tasks read logs and write Parquet where the driver looks.
+Baum-Welch call; each E-step task is a bundle of a robot's traces (`fleet.bundles`) and
+returns its pooled counts, which are summed for the M-step. Workers share the file system
+with the driver (as on one machine, or a cluster over NFS): ingest tasks read logs and
+write Parquet where the driver looks.
 """
 
 from __future__ import annotations
 
 import contextlib
 from collections.abc import Iterator
+from dataclasses import replace
 
 from pipeline.baum_welch import SufficientStats
 from pipeline.errors import GrowbwError
 from pipeline.estep import EStepPlan, default_workers
-from pipeline.fleet import Work, trace_stats
+from pipeline.fleet import Work, bundles, summed_by_robot, trace_stats
 from pipeline.pomdp import Pomdp
 
 __all__ = ["DaskRunner", "dask_client"]
 
 
 class DaskRunner:
-    """The E-step on a Dask cluster: a task per trace, its counts summed per robot."""
+    """The E-step on a Dask cluster: a task per bundle of a robot's traces (`bundles`),
+    the counts summed per robot."""
 
     def __init__(self, client) -> None:  # noqa: ANN001 (distributed.Client)
         self.client = client
@@ -35,16 +38,10 @@ class DaskRunner:
 
     def counts(self, pomdp: Pomdp, work: Work, plan: EStepPlan) -> dict[str, SufficientStats]:
         model = self._model(pomdp)
-        one_core = EStepPlan(plan.mode, plan.block, plan.overlap, 1)  # a task per core
-        futures = [
-            (robot, self.client.submit(trace_stats, model, params, [trace], one_core, pure=False))
-            for robot, (params, traces) in work.items()
-            for trace in traces
-        ]
-        by_robot: dict[str, SufficientStats] = {}
-        for (robot, _), stats in zip(futures, self.client.gather([f for _, f in futures])):
-            by_robot[robot] = stats if robot not in by_robot else by_robot[robot] + stats
-        return by_robot
+        one_core = replace(plan, workers=1)  # a task per core
+        tasks = bundles(work)
+        futures = [self.client.submit(trace_stats, model, params, traces, one_core, pure=False) for _, params, traces in tasks]
+        return summed_by_robot(tasks, self.client.gather(futures))
 
 
 @contextlib.contextmanager

@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol
@@ -55,6 +56,9 @@ __all__ = [
     "Work",
     "Runner",
     "trace_stats",
+    "TASK_STEPS",
+    "bundles",
+    "summed_by_robot",
     "LocalRunner",
     "NightResult",
     "learn_night",
@@ -74,6 +78,15 @@ class FleetParams:
 
     def for_robot(self, robot: str) -> ModelParams:
         return ModelParams(self.lengths, self.sensor[robot], self.actuator[robot])
+
+    def site_model(self, robots: Sequence[str]) -> ModelParams:
+        """The model for navigation code that knows no robot: the shared lengths, and the
+        robots' sensor and actuator models averaged (each row still sums to one)."""
+        return ModelParams(
+            self.lengths,
+            np.mean([self.sensor[r] for r in robots], axis=0),
+            np.mean([self.actuator[r] for r in robots], axis=0),
+        )
 
 
 @dataclass(frozen=True)
@@ -114,11 +127,47 @@ def trace_stats(pomdp: Pomdp, params: ModelParams, traces: Sequence[Trace], plan
     return pool_counts(pomdp, e_step(model_arrays(pomdp, params), traces, plan))
 
 
+TASK_STEPS = 2000
+"""A robot's traces are bundled into E-step tasks of at least this many steps: a task
+costs a few milliseconds however small, and a night's logs may break into many short
+pieces. The bundles do not depend on the number of workers, nor therefore the sums."""
+
+
+def bundles(work: Work, min_steps: int = TASK_STEPS) -> list[tuple[str, ModelParams, list[Trace]]]:
+    """The E-step's tasks: (robot, its models, consecutive traces of at least `min_steps`
+    steps in all, or the rest of its traces)."""
+    out = []
+    for robot, (params, traces) in work.items():
+        bundle: list[Trace] = []
+        steps = 0
+        for trace in traces:
+            bundle.append(trace)
+            steps += len(trace)
+            if steps >= min_steps:
+                out.append((robot, params, bundle))
+                bundle, steps = [], 0
+        if bundle:
+            out.append((robot, params, bundle))
+    return out
+
+
+def summed_by_robot(tasks: Sequence[tuple[str, Any, Any]], stats: Sequence[SufficientStats]) -> dict[str, SufficientStats]:
+    """Each robot's counts: its tasks' summed, in task order (so every runner agrees)."""
+    by_robot: dict[str, SufficientStats] = {}
+    for (robot, *_), s in zip(tasks, stats, strict=True):
+        by_robot[robot] = s if robot not in by_robot else by_robot[robot] + s
+    return by_robot
+
+
 class LocalRunner:
-    """In this process, a robot at a time, its traces (or windows) over the plan's threads."""
+    """In this process: the tasks over the plan's threads (the kernels release the GIL)."""
 
     def counts(self, pomdp: Pomdp, work: Work, plan: EStepPlan) -> dict[str, SufficientStats]:
-        return {robot: trace_stats(pomdp, params, traces, plan) for robot, (params, traces) in work.items()}
+        tasks = bundles(work)
+        one_thread = replace(plan, workers=1)
+        with ThreadPoolExecutor(max_workers=max(1, plan.workers)) as pool:
+            stats = list(pool.map(lambda task: trace_stats(pomdp, task[1], task[2], one_thread), tasks))
+        return summed_by_robot(tasks, stats)
 
 
 @dataclass(frozen=True)

@@ -14,9 +14,10 @@ the learned distribution says the true length may lie beyond:
 
 With X = 0, Y = 0, Z = 1, P = Q = 0.05 and lmin = 2 it starts at lmax = 3 and grows by
 2 m, as in the paper's experiment; our default Q is 0.5 (`GrowSettings`), which made
-fewer mistakes over 16 seeds of koenig96 (see the README). Each Baum-Welch call starts warm from the last one:
-sensor and actuator models as learned, and the length probabilities mapped onto the grown
-range (`regrid_lengths`). Small P and larger X, Y and Z make it less myopic (section 5).
+fewer mistakes over 16 seeds of koenig96 (see the README). Each Baum-Welch call starts
+warm from the last one: sensor and actuator models as learned, and the length
+probabilities mapped onto the grown range (`regrid_lengths`). Small P and larger X, Y
+and Z make it less myopic (section 5).
 
 `learn` runs either GROW-BW or the extended Baum-Welch alone on fixed bounds [2, 14].
 """

@@ -36,7 +36,7 @@ import pyarrow as pa
 from pipeline.catalog import DEFAULT_CATALOG, connect_catalog, register_runs
 from pipeline.errors import GrowbwError, LogError
 from pipeline.export import write_model_json
-from pipeline.fleet import FleetParams, FleetState, NightResult, Runner, learn_night, night_estimates, read_state, write_state
+from pipeline.fleet import FleetState, NightResult, Runner, learn_night, night_estimates, read_state, write_state
 from pipeline.grow_bw import LearnSettings
 from pipeline.hashing import tree_digest, tree_stat
 from pipeline.model import ModelParams
@@ -274,7 +274,7 @@ def _version_tables(
         return make_table(name, columns)
 
     health_cols = {k: [h[k] for h in health] for k in ("site", "version", "night", "robot", "steps", "sensor_moved", "actuator_moved", "sensor_from_fleet", "actuator_from_fleet", "flagged")}
-    site_model = fleet_model(params, sorted(result.counts))
+    site_model = params.site_model(sorted(result.counts))
     return {
         "corridors": corridors_table(pomdp, site_model, settings, run_id),
         "corridor_lengths": corridor_lengths_table(pomdp, site_model, run_id),
@@ -282,16 +282,6 @@ def _version_tables(
         "robot_actuator_model": per_robot("robot_actuator_model", actuator_model_table),
         "fleet_health": make_table("fleet_health", {"run_id": [run_id] * len(health), **health_cols}),
     }
-
-
-def fleet_model(params: FleetParams, robots: Sequence[str]) -> ModelParams:
-    """The site's model for navigation code that knows no robot: the shared lengths, and
-    the robots' sensor and actuator models averaged (each row still sums to one)."""
-    return ModelParams(
-        params.lengths,
-        np.mean([params.sensor[r] for r in robots], axis=0),
-        np.mean([params.actuator[r] for r in robots], axis=0),
-    )
 
 
 def _learn_nights(
@@ -323,7 +313,7 @@ def _learn_nights(
             write_state(built / "state.json", result.state)
             for name, table in _version_tables(site, version, night, result, health, settings).items():
                 write_table(table, built / f"{name}.parquet")
-            write_model_json(built / "model.json", result.pomdp, fleet_model(result.state.params, list(result.counts)))
+            write_model_json(built / "model.json", result.pomdp, result.state.params.site_model(sorted(result.counts)))
             atomic_replace(built, target, scratch)
         finally:
             shutil.rmtree(scratch, ignore_errors=True)

@@ -10,9 +10,14 @@ import sys
 from pathlib import Path
 
 import duckdb
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
+from pipeline.fleet import bundles
+from pipeline.traces import Trace
 from stages.simulate import simulate_log
 from tests.conftest import EXAMPLES
 
@@ -79,6 +84,18 @@ def test_two_nights_become_two_versions_and_a_rerun_changes_nothing(fleet, tmp_p
     with duckdb.connect(str(tmp_path / "cat.duckdb"), read_only=True) as con:
         answered = [con.execute(q.replace("'hospital'", "'k96'")).fetchall() for q in readme_queries("## A fleet, every night")]
     assert len(answered) >= 5 and sum(bool(rows) for rows in answered) >= len(answered) - 2
+    from pipeline.export import load_model_json
+
+    version = next((tmp_path / "ws" / "k96" / "versions").glob("0002-*"))
+    site = load_model_json(version / "model.json").params  # the robots' models averaged
+    with duckdb.connect() as con:
+        (mean,) = con.execute(
+            f"SELECT avg(probability) FROM '{version / 'robot_sensor_model.parquet'}' "
+            "WHERE sensor = 'left' AND truth = 'wall' AND report = 'wall'").fetchone()
+    from pipeline.model import Report, Sensor, SensorClass
+
+    assert site.sensor[Sensor.LEFT, SensorClass.WALL, Report.WALL] == pytest.approx(mean)
+    assert site.sensor.sum(axis=-1) == pytest.approx(1.0)
     mtimes = {p: p.stat().st_mtime_ns for p in (tmp_path / "ws").rglob("*") if p.is_file()}
     again = run_cli(fleet, tmp_path)
     assert again.returncode == 0 and "nothing new" in again.stdout
@@ -175,3 +192,21 @@ def test_on_a_real_dask_cluster_with_two_workers(fleet, tmp_path, reference):
             assert len(client.scheduler_info()["workers"]) == 2
     assert [v for v, _, _ in outcome.versions] == [1, 2]
     assert state(tmp_path)["tables"] == reference["tables"]
+
+
+@given(st.dictionaries(st.sampled_from(("r1", "r2", "r3")), st.lists(st.integers(1, 50), max_size=12), min_size=1),
+       st.integers(1, 120))
+def test_bundles_keep_each_robots_traces_in_order(lengths: dict[str, list[int]], min_steps: int) -> None:
+    """E-step tasks: every trace once, a robot's in order, each bundle but a robot's last
+    at least `min_steps` long, no bundle mixing robots."""
+    def trace(name: str, n: int) -> Trace:
+        return Trace(name, np.zeros(n, dtype=np.int8), np.zeros((n, 3), dtype=np.int8))
+
+    work = {robot: (robot, [trace(f"{robot}/{i}", n) for i, n in enumerate(ns)]) for robot, ns in lengths.items()}
+    tasks = bundles(work, min_steps)
+    for robot, (_, traces) in work.items():
+        mine = [(params, bundle) for r, params, bundle in tasks if r == robot]
+        assert all(params == robot for params, _ in mine)
+        assert [t.name for _, b in mine for t in b] == [t.name for t in traces]
+        assert all(sum(map(len, b)) >= min_steps for _, b in mine[:-1])
+        assert all(b for _, b in mine)
