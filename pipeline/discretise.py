@@ -45,6 +45,7 @@ __all__ = [
     "Evidence",
     "DiscreteReports",
     "grid_observations",
+    "sonar_rounds",
     "segment_motion",
     "accumulate_evidence",
     "make_reports",
@@ -84,6 +85,13 @@ class DiscretiseSettings:
     front_halfwidth_m: float = 0.35
     front_wall_m: float = 1.6
     front_match_m: float = 0.7
+    sonar_open_rad: float = math.radians(30.0)
+    """A sonar's silence is a sign of an opening beside the way only when it faces the
+    side within this of square on (further round, a wall reflects its ping away)."""
+    edge_margin_m: float = 0.15
+    sonar_edge_margin_m: float = 0.3
+    """The edges of a door ahead are this much inside the corridor's walls (a sonar places
+    an echo anywhere in its cone: its side walls seem nearer than they are)."""
     open_area_m: float = 3.0
     """Steps with nothing closed within this distance on either side are in an open area."""
     open_area_steps: int = 3
@@ -91,6 +99,10 @@ class DiscretiseSettings:
     calibrate_odometry: bool = True
     """Correct the odometry's scale by the range sensors (see `odometry_scale`)."""
     scale_min_pairs: int = 20
+    scale_baseline_m: float = 2.0
+    """Readings paired for the scale are this far apart (a longer baseline, less noise)."""
+    ahead_rad: float = math.radians(15.0)
+    """A sonar facing within this of the robot's front ranges the wall ahead."""
 
 
 @dataclass(frozen=True)
@@ -127,7 +139,8 @@ class RayBatch:
 
     origin: the sensor's position in the robot frame (x forward, y left); angle_rad: the
     ray's direction in the robot frame; range_m: NaN where there was no return; scan: rays
-    of one scan (or one sonar reading) share an id, ordered by time.
+    of one scan (or one round of a sonar ring, `sonar_rounds`) share an id, ordered by
+    time.
     """
 
     t_ns: np.ndarray
@@ -196,12 +209,24 @@ def _rays_relative(odometry: Odometry, motion: Motion, rays: RayBatch) -> dict[s
     }
 
 
-def ahead_ranges(rays: RayBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per laser scan: time, sensor key and the range straight ahead (the median of the
-    hits within 5 degrees of the robot's front), shapes (n,). Sonars give none: their
-    wide cones see the side walls as often as the wall ahead, which biases the scale."""
-    ahead = (np.abs(np.angle(np.exp(1j * rays.angle_rad))) <= math.radians(5.0)) & np.isfinite(rays.range_m)
-    if not rays.laser or not ahead.any():
+def ahead_ranges(rays: RayBatch, settings: DiscretiseSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Readings of the range straight ahead: time, sensor key and range, shapes (n,).
+
+    A laser gives one per scan, the median of its hits within 5 degrees of the robot's
+    front (key 0). A sonar facing within `ahead_rad` of the front (a Pioneer ring's pair at
+    +-10 degrees) gives each of its readings, keyed by its mounting angle: a wall square
+    ahead is inside its cone and echoes from the nearest point, along its normal. What
+    else echoes (a door's edge beside the way, a side wall) ranges in a way that does not
+    shrink one for one as the robot advances; `odometry_scale` leaves most of it out.
+    """
+    direction = np.angle(np.exp(1j * rays.angle_rad))
+    hit = np.isfinite(rays.range_m)
+    if not rays.laser:
+        ahead = hit & (np.abs(direction) <= settings.ahead_rad)
+        key = np.round(np.degrees(direction[ahead]) * 10).astype(np.int64)
+        return rays.t_ns[ahead], key, rays.range_m[ahead] + rays.origin_x_m[ahead]
+    ahead = hit & (np.abs(direction) <= math.radians(5.0))
+    if not ahead.any():
         empty = np.zeros(0)
         return empty.astype(np.int64), empty.astype(np.int64), empty
     scans = rays.scan[ahead]
@@ -213,6 +238,23 @@ def ahead_ranges(rays: RayBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return rays.t_ns[ahead][first], np.zeros(len(uniq), dtype=np.int64), median
 
 
+def sonar_rounds(sensor: np.ndarray) -> np.ndarray:
+    """Time-ordered sonar readings (`sensor`: which transducer, shape (n,)) grouped into
+    rounds of the ring, one id each: a round ends where a transducer fires again. A round
+    sees across the way as a laser scan does: a door ahead is open to the front sonars
+    and closed to the ones beside them."""
+    out = np.empty(len(sensor), dtype=np.int64)
+    current: set = set()
+    round_id = 0
+    for i, key in enumerate(sensor.tolist()):
+        if key in current:
+            round_id += 1
+            current.clear()
+        current.add(key)
+        out[i] = round_id
+    return out
+
+
 def odometry_scale(
     odometry: Odometry, ahead: tuple[np.ndarray, np.ndarray, np.ndarray], settings: DiscretiseSettings
 ) -> float:
@@ -221,8 +263,8 @@ def odometry_scale(
     Wheel odometry has a scale error (worn or mis-sized wheels); a laser does not.
     Driving straight at a wall, the range ahead shrinks by the true distance travelled:
     the median of (range decrease) / (odometry distance) over pairs of readings of one
-    sensor about a metre apart, without turning in between, is the scale. 1 when there
-    are too few such pairs or they disagree.
+    sensor `scale_baseline_m` apart, without turning in between, is the scale. 1 when
+    there are too few such pairs or they disagree.
     """
     t, key, rng = ahead
     if len(t) < 2 or len(odometry) < 2:
@@ -232,8 +274,9 @@ def odometry_scale(
     travelled = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(odometry.x_m), np.diff(odometry.y_m)))])
     here = np.interp(t, odometry.t_ns, travelled)
     yaw = np.interp(t, odometry.t_ns, odometry.yaw_rad)
-    # pair each reading with the first of the same sensor about a metre further on
-    later = np.searchsorted(here + 1e9 * key, here + 1e9 * key + 1.0)
+    # pair each reading with the first of the same sensor a baseline further on
+    baseline = settings.scale_baseline_m
+    later = np.searchsorted(here + 1e9 * key, here + 1e9 * key + baseline)
     later = np.minimum(later, len(t) - 1)
     i = np.arange(len(t))
     progress = here[later] - here[i]
@@ -241,8 +284,8 @@ def odometry_scale(
     use = (
         (key[later] == key)
         & (np.abs(yaw[later] - yaw) < math.radians(2.0))
-        & (progress > 0.5)
-        & (progress < 3.0)
+        & (progress >= baseline)
+        & (progress < baseline + 1.0)
         & (rng[later] > 0.5)
         & (np.abs(drop - progress) < 0.2 * progress)
     )
@@ -527,15 +570,22 @@ def accumulate_evidence(
         & (~hit | (lat_abs > depth + 0.05))
         & (np.abs(al_cross) <= st.reach_m)
     )
+    if not rays.laser:  # a sonar meeting a wall aslant hears no echo: no sign of an opening
+        opened &= np.abs(cos_p) <= math.sin(st.sonar_open_rad)
     s_side = np.where(closed, s_r + al_end, s_r + al_cross)
     for mask, counts in ((closed, evidence.closed_count), (opened, evidence.open_count)):
         idx = evidence.bin_index(seg[mask], s_side[mask])
         np.add.at(counts, (side[mask], idx), 1.0)
 
-    # front: per scan, what is across the robot's way at the depth of a node's half width
-    _, first, inverse = np.unique(rays.scan, return_index=True, return_inverse=True)
+    # front: per scan, what is across the robot's way at the depth of a node's half width;
+    # a sonar ring's round spans some travel (and maybe a turn): each ray is placed as seen
+    # from where the round began, and a round is cut where a turn starts a new segment
+    _, first, inverse = np.unique(np.stack([rays.scan, seg]), axis=1, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
     walls = evidence.wall_m[seg[first]]
-    codes = front_features(phi, rel["o_al"], rel["o_lat"], r, hit, inverse, walls, st)
+    o_al = rel["o_al"] + (s_r - s_r[first][inverse])
+    margin = st.edge_margin_m if rays.laser else st.sonar_edge_margin_m
+    codes = front_features(phi, o_al, rel["o_lat"], r, hit, inverse, walls - margin, st)
     keep = on_axis[first] & (codes != NO_READING)
     evidence.front_segment.append(seg[first][keep])
     evidence.front_s.append(s_r[first][keep])
@@ -549,18 +599,19 @@ def front_features(
     r: np.ndarray,
     hit: np.ndarray,
     scan: np.ndarray,
-    walls_m: np.ndarray,
+    edge_limit_m: np.ndarray,
     st: DiscretiseSettings,
 ) -> np.ndarray:
     """The front sensor's report per scan, shape (n_scans,).
 
     Rays ahead (within 60 degrees) say, across the robot's way at depth `front_wall_m`,
     where it is closed (a hit nearer than that) and where open (a ray passing it). Closed
-    in front of the robot: `wall`; open in front but closed on both sides of the gap, and
-    inside the corridor's own walls (`walls_m`: left and right, shape (n_scans, 2)): an
-    opening in a wall ahead (a door), sized by the gap's width; open ahead: nothing.
+    in front of the robot: `wall`; open in front but closed on both sides of the gap,
+    nearer than `edge_limit_m` (left and right, shape (n_scans, 2): the corridor's walls
+    less a margin): an opening in a wall ahead (a door), sized by the gap's width; open
+    ahead: nothing.
     """
-    n_scans = len(walls_m)
+    n_scans = len(edge_limit_m)
     depth, half, width = st.front_wall_m, 2.0, st.bin_m
     n_bins = int(round(2 * half / width))
     cos_p, sin_p = np.cos(phi), np.sin(phi)
@@ -585,8 +636,13 @@ def front_features(
     out[seen] = Report.NOTHING
     out[seen & shut] = Report.WALL
     mid = n_bins // 2
-    inside = np.maximum(walls_m - 0.15, 0.0) / width  # bins to the corridor's walls
-    for k in np.flatnonzero(seen & ~shut & is_open[:, mid]):
+    # the gap's middle: the observed bin nearest straight ahead (a laser's ray straight
+    # ahead; a sonar ring's front pair looks a little to either side)
+    observed = grid.sum(axis=0) > 0
+    nearest = np.argmin(np.where(observed, np.abs(np.arange(n_bins) - mid), n_bins), axis=1)
+    middle_open = is_open[np.arange(n_scans), nearest]
+    inside = np.maximum(edge_limit_m, 0.0) / width  # in bins
+    for k in np.flatnonzero(seen & ~shut & middle_open):
         left = np.flatnonzero(is_closed[k, mid:])
         right = np.flatnonzero(is_closed[k, :mid][::-1])
         if len(left) and len(right) and left[0] < inside[k, 0] and right[0] < inside[k, 1]:
@@ -753,7 +809,7 @@ def discretise(
     obs, ahead = [], []
     for b in batches():
         obs.append(grid_observations(b))
-        ahead.append(ahead_ranges(b))
+        ahead.append(ahead_ranges(b, settings))
     scale = 1.0
     if settings.calibrate_odometry and ahead:
         joined = tuple(np.concatenate([a[i] for a in ahead]) for i in range(3))

@@ -16,7 +16,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from pipeline.discretise import DiscreteReports, DiscretiseSettings, Odometry, RayBatch, discretise
+from pipeline.discretise import DiscreteReports, DiscretiseSettings, Odometry, RayBatch, discretise, sonar_rounds
 from pipeline.errors import LogError
 from pipeline.model import Action, Report
 from pipeline.tables import write_table
@@ -109,7 +109,7 @@ def _sonar_rays(batch: pa.RecordBatch, mounts: dict, first_id: int) -> RayBatch:
         angle_rad=mount[:, 2],
         range_m=np.where(valid, r, np.nan),
         max_range_m=rmax,
-        scan=np.arange(len(r)) + first_id,
+        scan=sonar_rounds(np.unique(frames, return_inverse=True)[1]) + first_id,
         laser=False,
     )
 

@@ -6,8 +6,18 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
-from pipeline.discretise import Odometry, RayBatch, discretise
+from pipeline.discretise import (
+    DiscretiseSettings,
+    Odometry,
+    RayBatch,
+    ahead_ranges,
+    discretise,
+    odometry_scale,
+    sonar_rounds,
+)
 from pipeline.model import Action, Report
 from pipeline.traces import NO_READING
 
@@ -98,8 +108,9 @@ WALLS = [
 ]
 
 
-def cast(px, py, angles, walls, max_range=8.0):
-    """Distance from (px, py) along each angle to the nearest wall (NaN: none in range)."""
+def cast(px, py, angles, walls, max_range=8.0, specular_deg=90.0):
+    """Distance from (px, py) along each angle to the nearest wall (NaN: none in range);
+    a wall met further than `specular_deg` from its normal reflects a sonar's ping away."""
     d = np.full(len(angles), np.inf)
     dx, dy = np.cos(angles), np.sin(angles)
     for (ax, ay), (bx, by) in walls:
@@ -109,7 +120,8 @@ def cast(px, py, angles, walls, max_range=8.0):
             t = ((ax - px) * ey - (ay - py) * ex) / den
             u = ((ax - px) * dy - (ay - py) * dx) / den
         hit = (np.abs(den) > 1e-12) & (t > 1e-9) & (u >= 0) & (u <= 1)
-        d = np.where(hit & (t < d), t, d)
+        echo = np.abs(den) / math.hypot(ex, ey) >= math.cos(math.radians(specular_deg)) - 1e-12
+        d = np.where(hit & (t < d), np.where(echo, t, np.inf), d)
     return np.where(d <= max_range, d, np.nan)
 
 
@@ -170,3 +182,70 @@ def test_a_one_shot_iterator_of_rays_is_refused():
     odometry = drive([("go", 4.0)])
     with pytest.raises(TypeError, match="read only once"):
         discretise(odometry, iter(laser(odometry)))
+
+
+# -- a Pioneer-like sonar ring: 8 cones of 25 degrees, fired one after another ------------
+
+RING_DEG = (-90, -50, -30, -10, 10, 30, 50, 90)
+
+
+def sonar(odometry, walls=WALLS, period_s=0.04):
+    """The ring's readings: each transducer in turn, the nearest echo in its cone."""
+    cone = np.radians(np.linspace(-12.5, 12.5, 7))
+    t_end = odometry.t_ns[-1]
+    times = np.arange(odometry.t_ns[0], t_end, int(period_s * 1e9))
+    k = np.searchsorted(odometry.t_ns, times)
+    mount = np.radians(np.array(RING_DEG, dtype=float))[np.arange(len(times)) % len(RING_DEG)]
+    ranges = np.array([
+        np.nanmin(np.append(cast(odometry.x_m[i], odometry.y_m[i], odometry.yaw_rad[i] + a + cone, walls, 5.0, 40.0), np.inf))
+        for i, a in zip(k, mount)
+    ])
+    ranges = np.where(np.isfinite(ranges), ranges, np.nan)
+    sensor = np.arange(len(times)) % len(RING_DEG)
+    n = len(times)
+    return [RayBatch(times, np.zeros(n), np.zeros(n), mount, ranges, np.full(n, 5.0), sonar_rounds(sensor), laser=False)]
+
+
+@given(st.lists(st.integers(0, 7), max_size=60))
+def test_a_round_of_the_ring_ends_where_a_sonar_fires_again(sensor: list[int]) -> None:
+    rounds = sonar_rounds(np.array(sensor, dtype=np.int64))
+    assert (np.diff(rounds) >= 0).all() and (np.diff(rounds) <= 1).all()
+    for r in np.unique(rounds):
+        fired = np.array(sensor)[rounds == r]
+        assert len(set(fired.tolist())) == len(fired)  # no transducer twice in a round
+        if r + 1 in rounds:  # a round ends only because its next reading repeats one
+            assert np.array(sensor)[rounds == r + 1][0] in fired
+
+
+def test_the_range_ahead_calibrates_the_odometry_scale():
+    """Odometry reading 3 % long: the shrinking range to the end wall says so, with a
+    laser and with the sonar ring."""
+    truth = drive([("go", 11.0), ("turn", 180), ("go", 11.0), ("turn", 180), ("go", 11.0)], speed=0.25)
+    long = truth.scaled(1.03)
+    want = 1 / 1.03
+    for rays in (laser(truth), sonar(truth)):
+        assert abs(odometry_scale(long, ahead_of(rays), DiscretiseSettings()) - want) < 0.003
+    assert discretise(long, sonar(truth)).odometry_scale == pytest.approx(want, abs=0.003)
+    assert list(discretise(long, sonar(truth)).actions[:11]) == [F] * 11  # not 11.33 m
+
+
+def ahead_of(rays: list[RayBatch]):
+    parts = [ahead_ranges(b, DiscretiseSettings()) for b in rays]
+    return tuple(np.concatenate([p[i] for p in parts]) for i in range(3))
+
+
+DOOR_AHEAD = [w for w in WALLS if w != ((12, -1), (12, 1))] + [
+    ((12, -1), (12, -0.5)), ((12, 0.5), (12, 1)),  # the end wall, a door in its middle
+    ((12, -0.5), (14, -0.5)), ((12, 0.5), (14, 0.5)), ((14, -0.5), (14, 0.5)),  # the room
+]
+
+
+def test_the_sonar_ring_sees_walls_beside_it_and_a_door_ahead():
+    odometry = drive([("go", 11.0), ("wait", 1.0), ("turn", 180), ("wait", 1.0)], speed=0.5)
+    out = discretise(odometry, sonar(odometry, DOOR_AHEAD))
+    assert list(out.actions) == [F] * 11 + [L, L]
+    front, left, right = out.reports[:11, 0], out.reports[:11, 1], out.reports[:11, 2]
+    assert front[10] in (Report.SMALL, Report.MEDIUM)  # the door ahead
+    assert not np.isin(front[:9], [Report.SMALL, Report.MEDIUM, Report.LARGE]).any()
+    assert (left[[1, 2, 7, 8]] == Report.WALL).all() and (right[[1, 2, 5, 6]] == Report.WALL).all()
+    assert left[4] >= Report.SMALL and left[4] != NO_READING  # the side corridor
