@@ -7,7 +7,9 @@ away, so a wide turn or a wobble gives exactly one report, and a turn-around two
 turn the progress is rounded to the nearest metre. The reference follows the building's
 grid, corridors being straight and perpendicular: with a laser, the orientation of the
 walls in each scan (modulo 90 degrees) corrects the odometry's heading drift; without one,
-the headings of straight driving over the last and next 30 m do.
+the headings of straight driving over the last and next 30 m do. Before all this, the
+odometry's scale error is measured against the range to walls straight ahead
+(`odometry_scale`) and corrected.
 
 Features. Every range reading is a ray in the frame of the current straight stretch
 ("segment": between two turns): position `s` along the axis, offset to the left or right.
@@ -244,7 +246,7 @@ def sonar_rounds(sensor: np.ndarray) -> np.ndarray:
     sees across the way as a laser scan does: a door ahead is open to the front sonars
     and closed to the ones beside them."""
     out = np.empty(len(sensor), dtype=np.int64)
-    current: set = set()
+    current: set[int] = set()
     round_id = 0
     for i, key in enumerate(sensor.tolist()):
         if key in current:
@@ -580,8 +582,8 @@ def accumulate_evidence(
     # front: per scan, what is across the robot's way at the depth of a node's half width;
     # a sonar ring's round spans some travel (and maybe a turn): each ray is placed as seen
     # from where the round began, and a round is cut where a turn starts a new segment
-    _, first, inverse = np.unique(np.stack([rays.scan, seg]), axis=1, return_index=True, return_inverse=True)
-    inverse = inverse.reshape(-1)
+    scan_in_segment = rays.scan.astype(np.int64) * (motion.n_segments + 1) + seg
+    _, first, inverse = np.unique(scan_in_segment, return_index=True, return_inverse=True)
     walls = evidence.wall_m[seg[first]]
     o_al = rel["o_al"] + (s_r - s_r[first][inverse])
     margin = st.edge_margin_m if rays.laser else st.sonar_edge_margin_m
