@@ -22,6 +22,7 @@ compiled kernels release the GIL, so a thread pool keeps every core busy.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from collections.abc import Callable, Iterator, Sequence
@@ -94,12 +95,24 @@ def plan_e_step(
     flat in the trace's length and run a long trace on every core: 1.9 s for a 30,000-step
     E-step against 3.3 s with checkpoints. Checkpoints, exact, only when asked for.
     Per worker the E-step holds forward messages (8 S bytes a step) and one count per
-    transition (8 bytes each); the model itself is shared.
+    transition (8 bytes each); the model itself is shared. A model too big for every
+    worker to hold its part runs on fewer workers.
     """
     workers = workers or default_workers()
+    memory_mb = DEFAULT_MEMORY_MB if memory_mb is None else memory_mb
+    for w in range(workers, 1, -1):  # the budget binds, the cores do not: fewer before none
+        with contextlib.suppress(ModelError):
+            return _plan_within(n_states, n_transitions, longest, memory_mb, w, mode, overlap, max_window)
+    return _plan_within(n_states, n_transitions, longest, memory_mb, 1, mode, overlap, max_window)
+
+
+def _plan_within(
+    n_states: int, n_transitions: int, longest: int, memory_mb: float, workers: int,
+    mode: str | None, overlap: int, max_window: int,
+) -> EStepPlan:
+    """The plan on `workers` workers within the budget; ModelError if it does not fit."""
     row = 8.0 * n_states
     fixed = 8.0 * n_transitions * (workers + 3)
-    memory_mb = DEFAULT_MEMORY_MB if memory_mb is None else memory_mb
     budget = memory_mb * 2**20 - fixed
     per_worker = budget / workers
     if mode in (None, "memory") and longest * row <= per_worker:

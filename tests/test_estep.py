@@ -85,6 +85,16 @@ def test_plans_follow_the_budget():
         plan_e_step(10_000, 120_000, 10**6, 5, workers=2)
 
 
+def test_a_big_model_gives_up_cores_before_the_budget():
+    """243,536 states (a 100-corridor building's largest round) do not fit twice in
+    2 GiB: the E-step runs on one core instead of failing."""
+    two = plan_e_step(243_536, 2_500_000, 1_000, 2048, workers=2)
+    assert two.workers == 1
+    assert plan_e_step(10_000, 120_000, 1_000, 2048, workers=2).workers == 2
+    with pytest.raises(ModelError, match="on 1 core"):
+        plan_e_step(243_536, 2_500_000, 1_000, 500, workers=2)
+
+
 def test_smoothing_in_blocks_equals_smoothing_in_memory(koenig96, koenig96_truth):
     from pipeline.estep import smooth_blocks
     from pipeline.inference import smooth
