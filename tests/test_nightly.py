@@ -210,3 +210,21 @@ def test_bundles_keep_each_robots_traces_in_order(lengths: dict[str, list[int]],
         assert [t.name for _, b in mine for t in b] == [t.name for t in traces]
         assert all(sum(map(len, b)) >= min_steps for _, b in mine[:-1])
         assert all(b for _, b in mine)
+
+
+def test_a_robot_whose_sonars_failed_is_flagged(tmp_path):
+    """Fleet health: three robots drive the same night; one has lost its right-hand sonars
+    (they never hear an echo). Its sensor model stands out from the fleet's; the others'
+    do not."""
+    fleet = tmp_path / "F"
+    for r, dead in enumerate(((), (), (0, 1))):  # sonar_0, sonar_1: -90 and -50 degrees
+        simulate_log(MAP, TRUTH, fleet / f"r{r}" / NIGHTS[0] / "run.mcap", 20 + r, 1, "sonar", "mcap",
+                     robot_seed=r, dead_sonars=dead)
+    (fleet / "map.yaml").write_text(MAP.read_text())
+    done = run_cli(fleet, tmp_path)
+    assert done.returncode == 0, done.stderr
+    with duckdb.connect(str(tmp_path / "cat.duckdb"), read_only=True) as con:
+        health = dict(con.execute("SELECT robot, flagged FROM fleet_health").fetchall())
+        apart = dict(con.execute("SELECT robot, sensor_from_fleet FROM fleet_health").fetchall())
+    assert health == {"r0": False, "r1": False, "r2": True}, apart
+    assert "r2" in done.stdout and "FLAGGED" in done.stdout
