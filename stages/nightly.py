@@ -190,7 +190,9 @@ def _prepare_logs(
     else:
         from dask.distributed import as_completed
 
-        futures = {client.submit(process_log, path, work(digest), pure=False): digest for digest, path in rows}
+        # the biggest logs first, so that no worker is left with a long one at the end
+        by_size = sorted(rows, key=lambda row: _bytes(Path(row[1])), reverse=True)
+        futures = {client.submit(process_log, path, work(digest), pure=False): digest for digest, path in by_size}
         results = ((futures[f], f.result()) for f in as_completed(futures))
     for k, (digest, r) in enumerate(results, start=1):
         con.execute(
@@ -201,6 +203,12 @@ def _prepare_logs(
             outcome.failed.append(r["error"])
         progress(f"log {k} of {len(rows)}: {r['status']}")
         _die_if_asked(f"prepared:{k}")
+
+
+def _bytes(path: Path) -> int:
+    """The size of a log: a file, or a ROS 2 bag directory's files (0 if it vanished)."""
+    files = [path] if path.is_file() else [p for p in path.rglob("*") if p.is_file()]
+    return sum(f.stat().st_size for f in files if f.exists())
 
 
 def _traces(rows: Sequence[tuple[str, str]]) -> dict[str, list[Trace]]:
