@@ -6,7 +6,7 @@ import hashlib
 from collections.abc import Iterable
 from pathlib import Path
 
-__all__ = ["file_digest", "tree_digest", "digest_strings"]
+__all__ = ["file_digest", "tree_files", "tree_digest", "tree_stat", "digest_strings"]
 
 _CHUNK = 1 << 20
 
@@ -20,13 +20,19 @@ def file_digest(path: Path) -> str:
     return h.hexdigest()
 
 
+def tree_files(path: Path) -> list[Path]:
+    """A file, or a directory's files (a ROS 2 bag), sorted; none if it is not there."""
+    path = Path(path)
+    return [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+
+
 def tree_digest(path: Path) -> str:
     """SHA-256 of a file, or of a directory's files (names and contents, sorted)."""
     path = Path(path)
     if path.is_file():
         return file_digest(path)
     h = hashlib.sha256()
-    for child in sorted(p for p in path.rglob("*") if p.is_file()):
+    for child in tree_files(path):
         h.update(str(child.relative_to(path)).encode())
         h.update(bytes.fromhex(file_digest(child)))
     return h.hexdigest()
@@ -37,9 +43,8 @@ def tree_stat(path: Path) -> str:
     When it is unchanged the content is taken to be (as make and rsync do), so that a
     fleet's old logs are not read again every night to learn that they are old."""
     path = Path(path)
-    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
     parts = []
-    for f in files:
+    for f in tree_files(path):
         st = f.stat()
         parts += [str(f.relative_to(path)) if f != path else "", str(st.st_size), str(st.st_mtime_ns)]
     return digest_strings(parts)

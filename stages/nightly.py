@@ -38,7 +38,7 @@ from pipeline.errors import GrowbwError, LogError
 from pipeline.export import write_model_json
 from pipeline.fleet import FleetState, NightResult, Runner, learn_night, night_estimates, read_state, write_state
 from pipeline.grow_bw import LearnSettings
-from pipeline.hashing import tree_digest, tree_stat
+from pipeline.hashing import tree_digest, tree_files, tree_stat
 from pipeline.model import ModelParams
 from pipeline.results import actuator_model_table, corridor_lengths_table, corridors_table, sensor_model_table
 from pipeline.tables import atomic_replace, make_table, temporary_dir_beside, write_table
@@ -191,7 +191,7 @@ def _prepare_logs(
         from dask.distributed import as_completed
 
         # the biggest logs first, so that no worker is left with a long one at the end
-        by_size = sorted(rows, key=lambda row: _bytes(Path(row[1])), reverse=True)
+        by_size = sorted(rows, key=lambda row: sum(f.stat().st_size for f in tree_files(Path(row[1]))), reverse=True)
         futures = {client.submit(process_log, path, work(digest), pure=False): digest for digest, path in by_size}
         results = ((futures[f], f.result()) for f in as_completed(futures))
     for k, (digest, r) in enumerate(results, start=1):
@@ -203,12 +203,6 @@ def _prepare_logs(
             outcome.failed.append(r["error"])
         progress(f"log {k} of {len(rows)}: {r['status']}")
         _die_if_asked(f"prepared:{k}")
-
-
-def _bytes(path: Path) -> int:
-    """The size of a log: a file, or a ROS 2 bag directory's files (0 if it vanished)."""
-    files = [path] if path.is_file() else [p for p in path.rglob("*") if p.is_file()]
-    return sum(f.stat().st_size for f in files if f.exists())
 
 
 def _traces(rows: Sequence[tuple[str, str]]) -> dict[str, list[Trace]]:
@@ -265,7 +259,8 @@ def _health(
 
 
 def _version_tables(
-    site: str, version: int, night: str, result: NightResult, health: list[dict], settings: LearnSettings
+    site: str, version: int, night: str, result: NightResult, site_model: ModelParams, health: list[dict],
+    settings: LearnSettings,
 ) -> dict[str, pa.Table]:
     """A version's tables: those of a learned run, robot models tagged with their robot."""
     run_id = f"{site}/v{version}"
@@ -282,7 +277,6 @@ def _version_tables(
         return make_table(name, columns)
 
     health_cols = {k: [h[k] for h in health] for k in ("site", "version", "night", "robot", "steps", "sensor_moved", "actuator_moved", "sensor_from_fleet", "actuator_from_fleet", "flagged")}
-    site_model = params.site_model(sorted(result.counts))
     return {
         "corridors": corridors_table(pomdp, site_model, settings, run_id),
         "corridor_lengths": corridor_lengths_table(pomdp, site_model, run_id),
@@ -319,9 +313,10 @@ def _learn_nights(
             built = scratch / target.name
             built.mkdir()
             write_state(built / "state.json", result.state)
-            for name, table in _version_tables(site, version, night, result, health, settings).items():
+            site_model = result.state.params.site_model(sorted(result.counts))
+            for name, table in _version_tables(site, version, night, result, site_model, health, settings).items():
                 write_table(table, built / f"{name}.parquet")
-            write_model_json(built / "model.json", result.pomdp, result.state.params.site_model(sorted(result.counts)))
+            write_model_json(built / "model.json", result.pomdp, site_model)
             atomic_replace(built, target, scratch)
         finally:
             shutil.rmtree(scratch, ignore_errors=True)
