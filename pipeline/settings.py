@@ -53,7 +53,7 @@ class LearnSettings:
     """Take the map's sketch coordinates as a (weaker) guess where it gives no sketch_m."""
     seed: int = 0
     memory_mb: int | None = None
-    """Bound on the E-step's memory, MiB; None: 2048 (`pipeline.estep.DEFAULT_MEMORY_MB`)."""
+    """Bound on the E-step's memory, MiB; None: 2048 (`pipeline.learn.estep.DEFAULT_MEMORY_MB`)."""
     e_step: str | None = None
     """Force an E-step mode (memory, checkpoint, window); None: the fastest that fits."""
     workers: int | None = None
@@ -63,7 +63,7 @@ class LearnSettings:
     """GROW-BW raises lmin above lengths whose total probability is below this (0: never)."""
     corridor_model: str = "parallel"
     """How corridors are compiled: `parallel` (a chain per length, the paper's) or `linear`
-    (one chain of lmax - 1 cells: fewer states, less accurate; see `pipeline.pomdp`)."""
+    (one chain of lmax - 1 cells: fewer states, less accurate; see `pipeline.model.pomdp`)."""
 
     @property
     def cap_m(self) -> int:

@@ -1,4 +1,4 @@
-"""`make bench`: benchmarks that report ratios measured in one run (see `pipeline.benchmarks`).
+"""`make bench`: benchmarks that report ratios measured in one run (see `stages.benchmarks`).
 
     python -m stages.bench [--quick] [--json PATH] [--only NAME...] [--workdir DIR]
 
@@ -18,7 +18,7 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
-from pipeline.benchmarks import (
+from stages.benchmarks import (
     BENCHMARKS,
     FULL,
     QUICK,

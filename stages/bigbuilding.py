@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 from ruamel.yaml import YAML
 
-from pipeline.buildings import grid_building
-from pipeline.grow_bw import LearnSettings
+from pipeline.sim.buildings import grid_building
+from pipeline.learn.grow_bw import LearnSettings
 from pipeline.tables import atomic_write_text
 from stages.evaluate import evaluate_run
 from stages.learn import learn_inputs

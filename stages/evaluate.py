@@ -7,9 +7,9 @@ from pathlib import Path
 import pyarrow as pa
 
 from pipeline.errors import GrowbwError
-from pipeline.evaluate import Evaluation, evaluate_corridors
+from pipeline.results.evaluate import Evaluation, evaluate_corridors
 from pipeline.tables import read_table, write_table
-from pipeline.truth import load_truth
+from pipeline.model.truth import load_truth
 
 __all__ = ["evaluate_run"]
 

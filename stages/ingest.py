@@ -28,7 +28,7 @@ import pyarrow.parquet as pq
 
 from pipeline.errors import LogError
 from pipeline.hashing import digest_strings, tree_digest
-from pipeline.logs import (
+from pipeline.logs.reader import (
     LASER_SCAN,
     ODOMETRY,
     RANGE,

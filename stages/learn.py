@@ -13,12 +13,12 @@ from pathlib import Path
 import pyarrow as pa
 
 from pipeline.errors import ReportsError
-from pipeline.grow_bw import LearnResult, LearnSettings, learn
+from pipeline.learn.grow_bw import LearnResult, LearnSettings, learn
 from pipeline.hashing import digest_strings, file_digest
-from pipeline.inference import model_arrays, unexplained_steps
-from pipeline.posteriors import posteriors_table
-from pipeline.logs import TopicOverride
-from pipeline.results import (
+from pipeline.learn.inference import model_arrays, unexplained_steps
+from pipeline.learn.posteriors import posteriors_table
+from pipeline.logs.reader import TopicOverride
+from pipeline.results.learned import (
     RunInfo,
     actuator_model_table,
     corridor_lengths_table,
@@ -29,8 +29,8 @@ from pipeline.results import (
     sensor_model_table,
 )
 from pipeline.tables import atomic_write_text, make_table, table_schema, write_table
-from pipeline.topomap import load_map
-from pipeline.traces import Trace, read_reports
+from pipeline.model.topomap import load_map
+from pipeline.model.traces import Trace, read_reports
 from stages.discretise import discretise_if_needed
 from stages.ingest import ingest_log
 from stages.report import report_run

@@ -27,14 +27,14 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
-from pipeline.export import load_model_json
-from pipeline.grow_bw import LearnSettings, initial_params
-from pipeline.localize import decoded, filtered, prune_model
-from pipeline.model import LengthBounds, ModelParams, factory_actuator_model, factory_sensor_model
-from pipeline.pomdp import compile_pomdp
-from pipeline.posteriors import PlaceIndex
+from pipeline.results.export import load_model_json
+from pipeline.learn.grow_bw import LearnSettings, initial_params
+from pipeline.learn.localize import decoded, filtered, prune_model
+from pipeline.model.params import LengthBounds, ModelParams, factory_actuator_model, factory_sensor_model
+from pipeline.model.pomdp import compile_pomdp
+from pipeline.learn.posteriors import PlaceIndex
 from pipeline.tables import atomic_write_text
-from pipeline.truth import load_truth
+from pipeline.model.truth import load_truth
 from stages.learn import learn_inputs
 from stages.localize import log_traces
 from stages.simulate import route_path_for, simulate_log

@@ -14,12 +14,12 @@ from pathlib import Path
 import pyarrow as pa
 
 from pipeline.errors import GrowbwError
-from pipeline.export import LoadedModel, load_model_json
-from pipeline.localize import localization_table
-from pipeline.logs import TopicOverride
-from pipeline.plots import localization_figure, save_figure
+from pipeline.results.export import LoadedModel, load_model_json
+from pipeline.learn.localize import localization_table
+from pipeline.logs.reader import TopicOverride
+from pipeline.results.plots import localization_figure, save_figure
 from pipeline.tables import write_table
-from pipeline.traces import Trace, read_reports
+from pipeline.model.traces import Trace, read_reports
 from stages.discretise import discretise_if_needed
 from stages.ingest import ingest_log
 

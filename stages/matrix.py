@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
-from pipeline.grow_bw import LearnSettings
+from pipeline.learn.grow_bw import LearnSettings
 from pipeline.hashing import digest_strings
 from pipeline.tables import atomic_write_text
 from stages.evaluate import evaluate_run

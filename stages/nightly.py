@@ -2,7 +2,7 @@
 
 Incremental and idempotent. The catalog (a DuckDB file) records every log by its content
 hash (`fleet_logs`); a new log is ingested and discretised (a task per log, on Dask), a
-known one skipped. Then each night with new logs, in order, is learned (`pipeline.fleet`:
+known one skipped. Then each night with new logs, in order, is learned (`pipeline.fleet.learner`:
 the site's distance model shared, each robot's sensor and actuator models its own),
 starting from the last night's model, and written as a new model version
 (`WORKSPACE/<site>/versions/<n>-<night>/`); old versions stay, and `fleet_versions` lists
@@ -33,17 +33,17 @@ import duckdb
 import numpy as np
 import pyarrow as pa
 
-from pipeline.catalog import DEFAULT_CATALOG, connect_catalog, register_runs
+from pipeline.results.catalog import DEFAULT_CATALOG, connect_catalog, register_runs
 from pipeline.errors import GrowbwError, LogError
-from pipeline.export import write_model_json
-from pipeline.fleet import FleetState, NightResult, Runner, learn_night, night_estimates, read_state, write_state
-from pipeline.grow_bw import LearnSettings
+from pipeline.results.export import write_model_json
+from pipeline.fleet.learner import FleetState, NightResult, Runner, learn_night, night_estimates, read_state, write_state
+from pipeline.learn.grow_bw import LearnSettings
 from pipeline.hashing import tree_digest, tree_files, tree_stat
-from pipeline.model import ModelParams
-from pipeline.results import actuator_model_table, corridor_lengths_table, corridors_table, sensor_model_table
+from pipeline.model.params import ModelParams
+from pipeline.results.learned import actuator_model_table, corridor_lengths_table, corridors_table, sensor_model_table
 from pipeline.tables import atomic_replace, make_table, temporary_dir_beside, write_table
-from pipeline.topomap import TopoMap, load_map
-from pipeline.traces import Trace, read_reports
+from pipeline.model.topomap import TopoMap, load_map
+from pipeline.model.traces import Trace, read_reports
 from stages.discretise import discretise_if_needed
 from stages.ingest import ingest_log
 
@@ -373,7 +373,7 @@ def nightly(
             if pending:
                 client = None
                 if distributed:
-                    from pipeline.distributed import DaskRunner, dask_client
+                    from pipeline.fleet.cluster import DaskRunner, dask_client
 
                     client = stack.enter_context(dask_client(scheduler, workers))
                 _prepare_logs(con, site, workspace, client, outcome, say)

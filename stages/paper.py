@@ -11,11 +11,11 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-from pipeline.experiments import format_table, paper_experiment
-from pipeline.grow_bw import GrowSettings, LearnSettings
+from stages.experiments import format_table, paper_experiment
+from pipeline.learn.grow_bw import GrowSettings, LearnSettings
 from pipeline.tables import atomic_write_text
-from pipeline.topomap import load_map
-from pipeline.truth import load_truth
+from pipeline.model.topomap import load_map
+from pipeline.model.truth import load_truth
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "koenig96"
 

@@ -14,12 +14,12 @@ from pathlib import Path
 
 from ruamel.yaml import YAML
 
-from pipeline.export import write_foxglove_map, write_model_json
-from pipeline.grow_bw import LearnResult
-from pipeline.plots import bounds_figure, entropy_figure, lengths_figure, map_figure, save_figure
+from pipeline.results.export import write_foxglove_map, write_model_json
+from pipeline.learn.grow_bw import LearnResult
+from pipeline.results.plots import bounds_figure, entropy_figure, lengths_figure, map_figure, save_figure
 from pipeline.tables import atomic_write_text, read_table
-from pipeline.topomap import TopoMap, load_map, map_to_spec
-from pipeline.truth import load_truth
+from pipeline.model.topomap import TopoMap, load_map, map_to_spec
+from pipeline.model.truth import load_truth
 
 __all__ = ["write_map_copy", "write_pictures", "write_report", "report_run"]
 

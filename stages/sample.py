@@ -6,11 +6,11 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.sampling import sample_traces
+from pipeline.sim.sampling import sample_traces
 from pipeline.tables import write_table
-from pipeline.topomap import load_map
-from pipeline.traces import Trace, traces_to_table
-from pipeline.truth import load_truth
+from pipeline.model.topomap import load_map
+from pipeline.model.traces import Trace, traces_to_table
+from pipeline.model.truth import load_truth
 
 __all__ = ["sample_reports"]
 

@@ -18,10 +18,10 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline.errors import GrowbwError
-from pipeline.logwriter import FORMATS, LogWriter
-from pipeline.rangesensors import SonarRing
-from pipeline.robot import draw_robot
-from pipeline.simulator import (
+from pipeline.logs.writer import FORMATS, LogWriter
+from pipeline.sim.rangesensors import SonarRing
+from pipeline.sim.robot import draw_robot
+from pipeline.sim.simulator import (
     SENSORS,
     Event,
     OdometryEvent,
@@ -36,9 +36,9 @@ from pipeline.simulator import (
     simulation_events,
 )
 from pipeline.tables import table_schema, write_table
-from pipeline.topomap import Heading, load_map
-from pipeline.truth import load_truth
-from pipeline.world import CORRIDOR, World, build_world
+from pipeline.model.topomap import Heading, load_map
+from pipeline.model.truth import load_truth
+from pipeline.sim.world import CORRIDOR, World, build_world
 
 __all__ = [
     "format_for", "ROUTE_SCHEMA", "SimulationSummary", "route_path_for", "write_events", "route_table", "simulate_log"]

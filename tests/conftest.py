@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.topomap import TopoMap, parse_map
+from pipeline.model.topomap import TopoMap, parse_map
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
@@ -47,13 +47,13 @@ def rng(request: pytest.FixtureRequest) -> np.random.Generator:
 
 @pytest.fixture(scope="session")
 def koenig96() -> TopoMap:
-    from pipeline.topomap import load_map
+    from pipeline.model.topomap import load_map
 
     return load_map(EXAMPLES / "koenig96" / "map.yaml")
 
 
 @pytest.fixture(scope="session")
 def koenig96_truth(koenig96: TopoMap) -> dict[str, int]:
-    from pipeline.truth import load_truth
+    from pipeline.model.truth import load_truth
 
     return load_truth(EXAMPLES / "koenig96" / "truth.csv", koenig96)

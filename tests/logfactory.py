@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.logwriter import LogWriter
+from pipeline.logs.writer import LogWriter
 
 __all__ = ["NAMES", "STEP_NS", "SONARS", "write_recording", "storage_file", "cut"]
 

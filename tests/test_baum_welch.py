@@ -9,9 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.baum_welch import ConvergenceMonitor, baum_welch, expected_counts, m_step
-from pipeline.inference import log_likelihood
-from pipeline.model import (
+from pipeline.learn.baum_welch import ConvergenceMonitor, baum_welch, expected_counts, m_step
+from pipeline.learn.inference import log_likelihood
+from pipeline.model.params import (
     Action,
     LengthBounds,
     ModelParams,
@@ -20,10 +20,10 @@ from pipeline.model import (
     factory_actuator_model,
     factory_sensor_model,
 )
-from pipeline.pomdp import CORRIDOR_MODELS, compile_pomdp
-from pipeline.sampling import sample_traces, true_model
-from pipeline.topomap import Heading, parse_map
-from pipeline.traces import NO_READING, Trace
+from pipeline.model.pomdp import CORRIDOR_MODELS, compile_pomdp
+from pipeline.sim.sampling import sample_traces, true_model
+from pipeline.model.topomap import Heading, parse_map
+from pipeline.model.traces import NO_READING, Trace
 from tests.conftest import tiny_map
 
 EXACT = np.array([[1.0, 0, 0, 0], [0, 0, 0, 1.0], [0, 1.0, 0, 0]])

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import stages.bench
-from pipeline.benchmarks import (
+from stages.benchmarks import (
     QUICK,
     BenchSizes,
     HmmCase,

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from pipeline.catalog import register_runs
-from pipeline.cli import app
+from pipeline.results.catalog import register_runs
+from stages.cli import app
 from pipeline.errors import GrowbwError
-from pipeline.sampling import sample_traces
+from pipeline.sim.sampling import sample_traces
 from pipeline.tables import write_table
-from pipeline.traces import traces_to_table
+from pipeline.model.traces import traces_to_table
 from tests.conftest import EXAMPLES
 
 MAP = EXAMPLES / "koenig96" / "map.yaml"

@@ -8,7 +8,7 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
-from pipeline.cli import app
+from stages.cli import app
 from pipeline.tables import table_schema
 from tests.conftest import EXAMPLES
 

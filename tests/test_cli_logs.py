@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from pipeline.cli import app
+from stages.cli import app
 from tests.conftest import EXAMPLES
 from tests.logfactory import cut, write_recording
 

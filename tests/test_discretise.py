@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from pipeline.discretise import (
+from pipeline.discretise.discretiser import (
     DiscretiseSettings,
     Odometry,
     RayBatch,
@@ -18,8 +18,8 @@ from pipeline.discretise import (
     odometry_scale,
     sonar_rounds,
 )
-from pipeline.model import Action, Report
-from pipeline.traces import NO_READING
+from pipeline.model.params import Action, Report
+from pipeline.model.traces import NO_READING
 
 F, L, R = Action.FORWARD, Action.TURN_LEFT, Action.TURN_RIGHT
 

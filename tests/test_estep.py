@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from pipeline.errors import ModelError
-from pipeline.estep import EStepPlan, e_step, plan_e_step
-from pipeline.inference import model_arrays
-from pipeline.model import LengthBounds
-from pipeline.pomdp import compile_pomdp
-from pipeline.sampling import sample_traces
-from pipeline.grow_bw import initial_params
-from pipeline.traces import Trace
+from pipeline.learn.estep import EStepPlan, e_step, plan_e_step
+from pipeline.learn.inference import model_arrays
+from pipeline.model.params import LengthBounds
+from pipeline.model.pomdp import compile_pomdp
+from pipeline.sim.sampling import sample_traces
+from pipeline.learn.grow_bw import initial_params
+from pipeline.model.traces import Trace
 
 
 @pytest.fixture(scope="module")
@@ -96,8 +96,8 @@ def test_a_big_model_gives_up_cores_before_the_budget():
 
 
 def test_smoothing_in_blocks_equals_smoothing_in_memory(koenig96, koenig96_truth):
-    from pipeline.estep import smooth_blocks
-    from pipeline.inference import smooth
+    from pipeline.learn.estep import smooth_blocks
+    from pipeline.learn.inference import smooth
 
     rng = np.random.default_rng(3)
     trace = sample_traces(koenig96, koenig96_truth, rng, n_traces=1)[0].trace

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pipeline.experiments import format_table, paper_experiment
+from stages.experiments import format_table, paper_experiment
 
 
 def test_one_seed_of_table_1(koenig96, koenig96_truth):

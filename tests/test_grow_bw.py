@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.grow_bw import (
+from pipeline.learn.grow_bw import (
     GrowSettings,
     LearnSettings,
     fixed_bounds,
@@ -15,10 +15,10 @@ from pipeline.grow_bw import (
     raise_floors,
     regrid_lengths,
 )
-from pipeline.inference import log_likelihood
-from pipeline.model import LengthBounds
-from pipeline.sampling import sample_traces
-from pipeline.topomap import parse_map
+from pipeline.learn.inference import log_likelihood
+from pipeline.model.params import LengthBounds
+from pipeline.sim.sampling import sample_traces
+from pipeline.model.topomap import parse_map
 
 PAPER = GrowSettings(x=0, y=0, z=1, p=0.05, q=0.05)
 

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from pipeline.errors import ModelError
-from pipeline.inference import combo_classes, forward_filter, observation_table, smooth
-from pipeline.model import Action, LengthBounds, ModelParams, factory_sensor_model
-from pipeline.pomdp import compile_pomdp
-from pipeline.traces import NO_READING, Trace
+from pipeline.learn.inference import combo_classes, forward_filter, observation_table, smooth
+from pipeline.model.params import Action, LengthBounds, ModelParams, factory_sensor_model
+from pipeline.model.pomdp import compile_pomdp
+from pipeline.model.traces import NO_READING, Trace
 from tests.conftest import tiny_map
 
 

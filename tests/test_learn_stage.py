@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pyarrow.parquet as pq
 
-from pipeline.grow_bw import LearnSettings
-from pipeline.sampling import sample_traces
+from pipeline.learn.grow_bw import LearnSettings
+from pipeline.sim.sampling import sample_traces
 from pipeline.tables import write_table
-from pipeline.traces import Trace, traces_to_table
+from pipeline.model.traces import Trace, traces_to_table
 from stages.learn import learn_reports
 from tests.conftest import EXAMPLES
 

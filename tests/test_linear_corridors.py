@@ -11,14 +11,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.baum_welch import expected_counts, m_step
-from pipeline.grow_bw import LearnSettings, learn
-from pipeline.inference import smooth
-from pipeline.model import Action, LengthBounds, ModelParams, Priors, Report
-from pipeline.pomdp import compile_pomdp, length_hazards, lengths_from_hazards
-from pipeline.sampling import sample_traces, true_model
-from pipeline.topomap import Heading
-from pipeline.traces import Trace
+from pipeline.learn.baum_welch import expected_counts, m_step
+from pipeline.learn.grow_bw import LearnSettings, learn
+from pipeline.learn.inference import smooth
+from pipeline.model.params import Action, LengthBounds, ModelParams, Priors, Report
+from pipeline.model.pomdp import compile_pomdp, length_hazards, lengths_from_hazards
+from pipeline.sim.sampling import sample_traces, true_model
+from pipeline.model.topomap import Heading
+from pipeline.model.traces import Trace
 from tests.conftest import tiny_map
 from tests.test_baum_welch import perfect_sensor, tied_map
 from tests.test_grow_bw import two_corridor_map
@@ -177,8 +177,8 @@ def test_with_priors_em_never_lowers_the_posterior_objective(rng):
     monitor watches (log-likelihood plus log-prior) never drops."""
     import warnings
 
-    from pipeline.baum_welch import baum_welch
-    from pipeline.grow_bw import initial_params, make_priors
+    from pipeline.learn.baum_welch import baum_welch
+    from pipeline.learn.grow_bw import initial_params, make_priors
 
     topomap = two_corridor_map()
     truth = {"c1": 6, "c2": 4}

@@ -19,10 +19,10 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Bag2Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from pipeline import logsource
+from pipeline.logs import source as logsource
 from pipeline.errors import LogError
-from pipeline.logconvert import row_of
-from pipeline.logs import (
+from pipeline.logs.convert import row_of
+from pipeline.logs.reader import (
     LASER_SCAN,
     ODOMETRY,
     RANGE,
@@ -37,8 +37,8 @@ from pipeline.logs import (
     open_log,
     resolve_mounts,
 )
-from pipeline.logwire import fast_reader
-from pipeline.logwriter import CONTAINER_OF_FORMAT, FORMATS, LogWriter
+from pipeline.logs.wire import fast_reader
+from pipeline.logs.writer import CONTAINER_OF_FORMAT, FORMATS, LogWriter
 from tests.conftest import ACES
 from tests.logfactory import NAMES, SONARS, STEP_NS, cut, storage_file, write_recording
 

@@ -16,8 +16,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from pipeline.fleet import bundles
-from pipeline.traces import Trace
+from pipeline.fleet.learner import bundles
+from pipeline.model.traces import Trace
 from stages.simulate import simulate_log
 from tests.conftest import EXAMPLES
 
@@ -55,7 +55,7 @@ def fleet(fleet_logs, tmp_path) -> Path:
 
 def run_cli(fleet: Path, tmp: Path, *extra: str, env: dict | None = None) -> subprocess.CompletedProcess:
     """`growbw nightly` in a process of its own (so that it can be killed)."""
-    cmd = [sys.executable, "-m", "pipeline.cli", "nightly", str(fleet), "--site", "k96", "--out", str(tmp / "ws"),
+    cmd = [sys.executable, "-m", "stages.cli", "nightly", str(fleet), "--site", "k96", "--out", str(tmp / "ws"),
            "--catalog", str(tmp / "cat.duckdb"), "--local", *extra]
     return subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, **(env or {})}, timeout=600)
 
@@ -84,7 +84,7 @@ def test_two_nights_become_two_versions_and_a_rerun_changes_nothing(fleet, tmp_p
     with duckdb.connect(str(tmp_path / "cat.duckdb"), read_only=True) as con:
         answered = [con.execute(q.replace("'hospital'", "'k96'")).fetchall() for q in readme_queries("## A fleet, every night")]
     assert len(answered) >= 5 and sum(bool(rows) for rows in answered) >= len(answered) - 2
-    from pipeline.export import load_model_json
+    from pipeline.results.export import load_model_json
 
     version = next((tmp_path / "ws" / "k96" / "versions").glob("0002-*"))
     site = load_model_json(version / "model.json").params  # the robots' models averaged
@@ -92,7 +92,7 @@ def test_two_nights_become_two_versions_and_a_rerun_changes_nothing(fleet, tmp_p
         (mean,) = con.execute(
             f"SELECT avg(probability) FROM '{version / 'robot_sensor_model.parquet'}' "
             "WHERE sensor = 'left' AND truth = 'wall' AND report = 'wall'").fetchone()
-    from pipeline.model import Report, Sensor, SensorClass
+    from pipeline.model.params import Report, Sensor, SensorClass
 
     assert site.sensor[Sensor.LEFT, SensorClass.WALL, Report.WALL] == pytest.approx(mean)
     assert site.sensor.sum(axis=-1) == pytest.approx(1.0)

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.model import (
+from pipeline.model.params import (
     Action,
     LengthBounds,
     ModelParams,
@@ -16,8 +16,8 @@ from pipeline.model import (
     factory_actuator_model,
     factory_sensor_model,
 )
-from pipeline.pomdp import CORRIDOR_MODELS, compile_pomdp
-from pipeline.topomap import Heading
+from pipeline.model.pomdp import CORRIDOR_MODELS, compile_pomdp
+from pipeline.model.topomap import Heading
 from tests.conftest import tiny_map
 
 EXACT = np.array([[1.0, 0, 0, 0], [0, 0, 0, 1.0], [0, 1.0, 0, 0]])

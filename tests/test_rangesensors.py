@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from conftest import tiny_map
-from pipeline.rangesensors import LaserConfig, SonarRing, echo_probability, laser_scans, sensor_poses, sonar_ranges
-from pipeline.world import World, build_world
+from pipeline.sim.rangesensors import LaserConfig, SonarRing, echo_probability, laser_scans, sensor_poses, sonar_ranges
+from pipeline.sim.world import World, build_world
 
 N = 400  # readings per pose
 

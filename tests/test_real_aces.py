@@ -9,7 +9,7 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
-from pipeline.cli import app
+from stages.cli import app
 from tests.conftest import ACES
 
 pytestmark = pytest.mark.skipif(not (ACES / "bag").exists(), reason="../shared/data/real/aces is not here")

@@ -12,11 +12,11 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from typer.testing import CliRunner
 
-from pipeline.cli import app
+from stages.cli import app
 from pipeline.errors import ModelError
-from pipeline.export import load_model_json, model_document
-from pipeline.plots import learned_layout
-from pipeline.topomap import parse_map
+from pipeline.results.export import load_model_json, model_document
+from pipeline.results.plots import learned_layout
+from pipeline.model.topomap import parse_map
 from tests.conftest import EXAMPLES
 
 MAP = EXAMPLES / "koenig96" / "map.yaml"
@@ -62,7 +62,7 @@ def test_mistakes_are_marked_where_a_truth_is_given(run, tmp_path):
     r = CliRunner().invoke(app, ["plot", str(run), "--truth", str(truth)])
     assert r.exit_code == 0, r.output
     marked = {k.split(":")[1] for k in svg_elements(run / "plots" / "map.svg") if k.startswith("mistake:")}
-    from pipeline.truth import load_truth
+    from pipeline.model.truth import load_truth
 
     true = load_truth(truth)
     wrong = {r["corridor"] for r in pq.read_table(run / "corridors.parquet").to_pylist() if r["learned_length_m"] != true[r["corridor"]]}

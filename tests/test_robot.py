@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from conftest import tiny_map
-from pipeline.robot import (
+from pipeline.sim.robot import (
     DrivingStyle,
     Drive,
     OdometryErrors,
@@ -27,8 +27,8 @@ from pipeline.robot import (
     sample_times,
     start_odometry,
 )
-from pipeline.routes import coverage_walk
-from pipeline.world import CORRIDOR, build_world, locate
+from pipeline.sim.routes import coverage_walk
+from pipeline.sim.world import CORRIDOR, build_world, locate
 
 
 def concat(chunks: list[Trajectory]) -> Trajectory:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.routes import corridor_between, coverage_walk
-from pipeline.sampling import sample_traces, true_model
+from pipeline.sim.routes import corridor_between, coverage_walk
+from pipeline.sim.sampling import sample_traces, true_model
 
 
 def test_coverage_walk_traverses_every_corridor(koenig96, rng):

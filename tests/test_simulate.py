@@ -11,8 +11,8 @@ import pytest
 
 from conftest import EXAMPLES
 from pipeline.errors import GrowbwError, TruthError
-from pipeline.logs import open_log
-from pipeline.simulator import (
+from pipeline.logs.reader import open_log
+from pipeline.sim.simulator import (
     OdometryEvent,
     RangeEvent,
     ScanEvent,
@@ -22,9 +22,9 @@ from pipeline.simulator import (
     run,
     simulation_events,
 )
-from pipeline.topomap import load_map
-from pipeline.truth import load_truth
-from pipeline.world import build_world
+from pipeline.model.topomap import load_map
+from pipeline.model.truth import load_truth
+from pipeline.sim.world import build_world
 from stages.simulate import ROUTE_SCHEMA, format_for, route_path_for, simulate_log
 
 SMALL_MAP = """\

@@ -9,7 +9,7 @@ import pytest
 
 from pipeline.errors import ReportsError
 from pipeline.tables import make_table, table_names, table_schema, write_table
-from pipeline.traces import NO_READING, Trace, traces_from_table, traces_to_table
+from pipeline.model.traces import NO_READING, Trace, traces_from_table, traces_to_table
 
 
 def test_every_table_has_a_documented_schema():
@@ -85,7 +85,7 @@ def test_reports_are_read_in_batches_into_the_same_traces(tmp_path, rng):
     table = traces_to_table(traces)
     shuffled = table.take(rng.permutation(table.num_rows))  # rows in any order
     path = write_table(shuffled, tmp_path / "r.parquet", row_group_size=100)
-    from pipeline.traces import read_reports
+    from pipeline.model.traces import read_reports
 
     back = read_reports(path, batch_rows=64)
     for a, b in zip(traces, back):

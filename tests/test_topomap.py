@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from pipeline.errors import MapError
-from pipeline.topomap import Heading, load_map
+from pipeline.model.topomap import Heading, load_map
 from tests.conftest import ACES, EXAMPLES
 
 GOOD = """\

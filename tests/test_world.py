@@ -10,9 +10,9 @@ import pytest
 
 from conftest import EXAMPLES
 from pipeline.errors import TruthError
-from pipeline.topomap import Heading, load_map, parse_map
-from pipeline.truth import load_truth
-from pipeline.world import (
+from pipeline.model.topomap import Heading, load_map, parse_map
+from pipeline.model.truth import load_truth
+from pipeline.sim.world import (
     CORRIDOR,
     NODE,
     OUTSIDE,

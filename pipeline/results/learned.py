@@ -1,0 +1,176 @@
+"""The learned results as the tables of CONTRACT section 5."""
+
+from __future__ import annotations
+
+import resource
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+
+from pipeline.learn.grow_bw import LearnResult, LearnSettings, length_guess
+from pipeline.model.params import Action, LengthBounds, ModelParams, Outcome, Report, Sensor, SensorClass
+from pipeline.model.pomdp import Pomdp
+from pipeline.tables import make_table
+
+__all__ = [
+    "most_probable_length",
+    "exact_length_probabilities",
+    "corridors_table",
+    "corridor_lengths_table",
+    "sensor_model_table",
+    "actuator_model_table",
+    "runs_table",
+    "peak_rss_mb",
+    "RunInfo",
+    "rounds_table",
+]
+
+
+def exact_length_probabilities(pmf: np.ndarray, bounds: LengthBounds, q: float) -> np.ndarray:
+    """p(length = l) for l in lmin..lmax: the open-ended chain's mass times (1 - Q) at lmax."""
+    exact = np.asarray(pmf, dtype=float).copy()
+    if bounds.open_ended:
+        exact[-1] *= 1.0 - q
+    return exact
+
+
+def most_probable_length(pmf: np.ndarray, bounds: LengthBounds, q: float) -> tuple[int, float]:
+    """The most probable exact length and its probability (ties: the shorter length)."""
+    exact = exact_length_probabilities(pmf, bounds, q)
+    k = int(np.argmax(exact))
+    return bounds.lmin + k, float(exact[k])
+
+
+def corridors_table(pomdp: Pomdp, params: ModelParams, settings: LearnSettings, run_id: str = "") -> pa.Table:
+    """One row per corridor; `sketch_m` is the map's guess that informed the prior."""
+    topomap = pomdp.topomap
+    rows: dict[str, list] = {k: [] for k in (
+        "corridor", "grp", "learned_length_m", "probability", "min_m", "max_m", "open_ended",
+        "sketch_m",
+    )}
+    rows["run_id"] = [run_id] * len(topomap.corridors)
+    for name, corridor in topomap.corridors.items():
+        group = topomap.group_of(name)
+        bounds = pomdp.bounds[group.name]
+        length, probability = most_probable_length(params.lengths[group.name], bounds, pomdp.q)
+        rows["corridor"].append(name)
+        rows["grp"].append(group.name)
+        rows["learned_length_m"].append(length)
+        rows["probability"].append(probability)
+        rows["min_m"].append(bounds.lmin)
+        rows["max_m"].append(bounds.lmax)
+        rows["open_ended"].append(bounds.open_ended)
+        guess = length_guess(group, settings)
+        rows["sketch_m"].append(None if guess is None else guess[0])
+    return make_table("corridors", rows)
+
+
+def corridor_lengths_table(pomdp: Pomdp, params: ModelParams, run_id: str = "") -> pa.Table:
+    """One row per corridor and possible length: the length distribution of its group."""
+    topomap = pomdp.topomap
+    rows: dict[str, list] = {k: [] for k in ("run_id", "corridor", "length_m", "probability", "open_ended")}
+    for name in topomap.corridors:
+        group = topomap.group_of(name).name
+        bounds = pomdp.bounds[group]
+        for k, length in enumerate(bounds.lengths):
+            rows["run_id"].append(run_id)
+            rows["corridor"].append(name)
+            rows["length_m"].append(int(length))
+            rows["probability"].append(float(params.lengths[group][k]))
+            rows["open_ended"].append(bool(bounds.open_ended and length == bounds.lmax))
+    return make_table("corridor_lengths", rows)
+
+
+def sensor_model_table(params: ModelParams, run_id: str = "") -> pa.Table:
+    """p(report | sensor, true class), a row each."""
+    rows: dict[str, list] = {k: [] for k in ("run_id", "sensor", "truth", "report", "probability")}
+    for sensor in Sensor:
+        for cls in SensorClass:
+            for report in Report:
+                rows["run_id"].append(run_id)
+                rows["sensor"].append(sensor.label)
+                rows["truth"].append(cls.label)
+                rows["report"].append(report.label)
+                rows["probability"].append(float(params.sensor[sensor, cls, report]))
+    return make_table("sensor_model", rows)
+
+
+def actuator_model_table(params: ModelParams, run_id: str = "") -> pa.Table:
+    """p(outcome | action), a row each."""
+    rows: dict[str, list] = {k: [] for k in ("run_id", "action", "outcome", "probability")}
+    for action in Action:
+        for outcome in Outcome:
+            rows["run_id"].append(run_id)
+            rows["action"].append(action.label)
+            rows["outcome"].append(outcome.label)
+            rows["probability"].append(float(params.actuator[action, outcome]))
+    return make_table("actuator_model", rows)
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process so far, MiB: VmHWM where Linux has it (a
+    forked child's getrusage would count its parent's size), else getrusage (KiB)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """What identifies a run besides its result."""
+
+    run_id: str
+    seed: int
+    peak_rss_mb: float
+
+
+def runs_table(result: LearnResult, info: RunInfo) -> pa.Table:
+    return make_table(
+        "runs",
+        {
+            "run_id": [info.run_id],
+            "algorithm": [result.settings.algorithm],
+            "map": [result.pomdp.topomap.name],
+            "states": [result.pomdp.n_states],
+            "transitions": [result.pomdp.n_transitions],
+            "iterations": [result.iterations],
+            "bw_calls": [len(result.rounds)],
+            "log_likelihood": [result.log_likelihood],
+            "seconds": [result.seconds],
+            "steps": [result.steps],
+            "traces": [result.traces],
+            "first_t_ns": [result.first_t_ns],
+            "last_t_ns": [result.last_t_ns],
+            "peak_rss_mb": [info.peak_rss_mb],
+            "e_step": [result.rounds[-1].plan.mode],
+            "seed": [info.seed],
+        },
+    )
+
+
+def rounds_table(result: LearnResult, run_id: str) -> pa.Table:
+    """GROW-BW's bounds and model size per Baum-Welch call."""
+    rows: dict[str, list] = {k: [] for k in (
+        "run_id", "round", "grp", "min_m", "max_m", "grown", "states", "transitions",
+        "iterations", "log_likelihood", "seconds",
+    )}
+    for r in result.rounds:
+        for group, bounds in r.bounds.items():
+            rows["run_id"].append(run_id)
+            rows["round"].append(r.round)
+            rows["grp"].append(group)
+            rows["min_m"].append(bounds.lmin)
+            rows["max_m"].append(bounds.lmax)
+            rows["grown"].append(group in r.grown)
+            rows["states"].append(r.states)
+            rows["transitions"].append(r.transitions)
+            rows["iterations"].append(r.iterations)
+            rows["log_likelihood"].append(r.log_likelihood)
+            rows["seconds"].append(r.seconds)
+    return make_table("rounds", rows)

@@ -1,0 +1,218 @@
+"""Pictures of what was learned (matplotlib, PNG and SVG).
+
+- the map drawn to the learned scale: nodes placed from the learned lengths and headings
+  (loops closed by least squares), corridors labelled with length and probability and
+  coloured by certainty, mistakes marked where a truth is given;
+- the length distribution of every group; GROW-BW's bounds per Baum-Welch call; the
+  belief's entropy along each log.
+
+SVG text stays text (svg.fonttype none) and every drawn element carries an id
+(`node:NAME`, `corridor:NAME`, `label:NAME`, `mistake:NAME`), so the pictures can be
+checked by what they contain.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from pipeline.tables import atomic_write_bytes  # noqa: E402
+from pipeline.model.topomap import TopoMap  # noqa: E402
+
+__all__ = [
+    "learned_layout",
+    "map_figure",
+    "lengths_figure",
+    "bounds_figure",
+    "entropy_figure",
+    "localization_figure",
+    "save_figure",
+]
+
+plt.rcParams["svg.fonttype"] = "none"
+plt.rcParams["svg.hashsalt"] = "growbw"  # the same picture gives the same file
+
+
+def learned_layout(topomap: TopoMap, lengths_m: Mapping[str, float]) -> dict[str, tuple[float, float]]:
+    """Node positions that best fit the corridors' lengths and headings (least squares).
+
+    Every corridor says `to - from = length x heading`; on a loop these cannot all hold
+    when the lengths are off, so the misfit is shared out. The first node of each
+    connected part sits at the origin of that part's own offset.
+    """
+    names = list(topomap.nodes)
+    index = {n: i for i, n in enumerate(names)}
+    rows, rhs_x, rhs_y = [], [], []
+    for name, c in topomap.corridors.items():
+        row = np.zeros(len(names))
+        row[index[c.end]], row[index[c.start]] = 1.0, -1.0
+        dx, dy = c.heading.unit
+        rows.append(row)
+        rhs_x.append(lengths_m[name] * dx)
+        rhs_y.append(lengths_m[name] * dy)
+    anchor = np.zeros(len(names))
+    anchor[0] = 1.0
+    a = np.vstack([*rows, anchor])
+    x = np.linalg.lstsq(a, np.array([*rhs_x, 0.0]), rcond=None)[0]
+    y = np.linalg.lstsq(a, np.array([*rhs_y, 0.0]), rcond=None)[0]
+    return {n: (float(x[i]), float(y[i])) for n, i in index.items()}
+
+
+def _certainty_colour(probability: float) -> tuple[float, float, float, float]:
+    return plt.get_cmap("RdYlGn")(0.15 + 0.8 * float(np.clip(probability, 0.0, 1.0)))
+
+
+def map_figure(
+    topomap: TopoMap,
+    corridors: Sequence[Mapping],
+    truth: Mapping[str, int] | None = None,
+    title: str | None = None,
+) -> Figure:
+    """The map to the learned scale. `corridors`: rows of the `corridors` table."""
+    rows = {r["corridor"]: r for r in corridors}
+    learned = {name: float(rows[name]["learned_length_m"]) for name in topomap.corridors}
+    xy = learned_layout(topomap, learned)
+    span = np.ptp(np.array(list(xy.values())), axis=0).max() if xy else 1.0
+    fig, ax = plt.subplots(figsize=(8, 8))
+    for name, c in topomap.corridors.items():
+        (x0, y0), (x1, y1) = xy[c.start], xy[c.end]
+        row = rows[name]
+        line = ax.plot([x0, x1], [y0, y1], color=_certainty_colour(row["probability"]), lw=4, solid_capstyle="round")[0]
+        line.set_gid(f"corridor:{name}")
+        wrong = truth is not None and truth[name] != row["learned_length_m"]
+        label = f"{name} {row['learned_length_m']} m ({row['probability']:.2f})"
+        if wrong:
+            label += f" true {truth[name]}"
+        dx, dy = c.heading.unit
+        text = ax.text(
+            (x0 + x1) / 2 - dy * 0.02 * span, (y0 + y1) / 2 + dx * 0.02 * span, label,
+            fontsize=7, ha="center", va="center", rotation=90 if dx == 0 else 0,
+            color="firebrick" if wrong else "black",
+        )
+        text.set_gid(f"label:{name}")
+        if wrong:
+            mark = ax.plot([(x0 + x1) / 2], [(y0 + y1) / 2], "x", color="firebrick", ms=10, mew=2)[0]
+            mark.set_gid(f"mistake:{name}")
+    for name, node in topomap.nodes.items():
+        x, y = xy[name]
+        dot = ax.plot([x], [y], "o", color="black", ms=6)[0]
+        dot.set_gid(f"node:{name}")
+        ax.text(x + 0.01 * span, y + 0.01 * span, name, fontsize=7, color="dimgray").set_gid(f"nodelabel:{name}")
+        for side in node.openings:
+            dx, dy = side.unit
+            door = ax.plot([x, x + dx * 0.03 * span], [y, y + dy * 0.03 * span], color="steelblue", lw=2)[0]
+            door.set_gid(f"door:{name}:{side.name}")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m, east)")
+    ax.set_ylabel("y (m, north)")
+    ax.set_title(title or f"{topomap.name}: learned lengths (colour: probability)")
+    ax.margins(0.08)
+    fig.tight_layout()
+    return fig
+
+
+def lengths_figure(corridor_lengths: Sequence[Mapping], groups: Mapping[str, str]) -> Figure:
+    """One bar chart per length group. `groups`: corridor -> group name."""
+    by_group: dict[str, list[Mapping]] = {}
+    seen = set()
+    for row in corridor_lengths:
+        g = groups[row["corridor"]]
+        if (g, row["length_m"]) in seen:
+            continue
+        seen.add((g, row["length_m"]))
+        by_group.setdefault(g, []).append(row)
+    n = len(by_group)
+    cols = min(4, n) or 1
+    fig, axes = plt.subplots((n + cols - 1) // cols, cols, figsize=(3 * cols, 2.2 * ((n + cols - 1) // cols)), squeeze=False)
+    for ax, (group, rows) in zip(axes.flat, by_group.items()):
+        lengths = [r["length_m"] for r in rows]
+        p = [r["probability"] for r in rows]
+        colours = ["lightsteelblue" if r["open_ended"] else "steelblue" for r in rows]
+        for length, bar in zip(lengths, ax.bar(lengths, p, color=colours)):
+            bar.set_gid(f"length:{group}:{length}")
+        ax.set_title(group if len(group) < 28 else group[:25] + "...", fontsize=8)
+        ax.set_ylim(0, 1)
+        ax.tick_params(labelsize=7)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    fig.supxlabel("length (m); pale: that length and longer")
+    fig.supylabel("probability")
+    fig.tight_layout()
+    return fig
+
+
+def bounds_figure(rounds: Sequence[Mapping]) -> Figure:
+    """GROW-BW's bounds per Baum-Welch call, one line per group (min to max)."""
+    groups = list(dict.fromkeys(r["grp"] for r in rounds))
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for k, g in enumerate(groups):
+        rs = [r for r in rounds if r["grp"] == g]
+        x = np.array([r["round"] for r in rs]) + (k - len(groups) / 2) * 0.6 / max(len(groups), 1)
+        ax.vlines(x, [r["min_m"] for r in rs], [r["max_m"] for r in rs], lw=2, color=plt.get_cmap("tab20")(k % 20), label=g)
+    ax.set_xlabel("Baum-Welch call")
+    ax.set_ylabel("modelled lengths (m)")
+    ax.set_title("GROW-BW's bounds per call")
+    if len(groups) <= 20:
+        ax.legend(fontsize=6, ncol=2, loc="upper left")
+    fig.tight_layout()
+    return fig
+
+
+def entropy_figure(posteriors: Sequence[Mapping]) -> Figure:
+    """The belief's entropy along each log (bits); gaps where the map explains nothing."""
+    fig, ax = plt.subplots(figsize=(8, 3))
+    logs = list(dict.fromkeys(r["log_id"] for r in posteriors))
+    for log in logs:
+        rows = [r for r in posteriors if r["log_id"] == log]
+        step = np.array([r["step"] for r in rows])
+        ent = np.array([np.nan if r["entropy_bits"] is None else r["entropy_bits"] for r in rows])
+        line = ax.plot(step, ent, lw=1, label=log[:16])[0]
+        line.set_gid(f"entropy:{log}")
+    ax.set_xlabel("step")
+    ax.set_ylabel("entropy (bits)")
+    ax.set_title("How unsure the robot was of its place")
+    if len(logs) <= 8:
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def save_figure(fig: Figure, stem: Path) -> list[Path]:
+    """Write `stem.png` and `stem.svg` atomically; close the figure."""
+    out = []
+    for suffix, dpi in ((".png", 120), (".svg", None)):
+        buf = io.BytesIO()
+        fig.savefig(buf, format=suffix[1:], dpi=dpi, metadata={"Date": None} if suffix == ".svg" else None)
+        path = stem.with_suffix(suffix)
+        atomic_write_bytes(path, buf.getvalue())
+        out.append(path)
+    plt.close(fig)
+    return out
+
+
+def localization_figure(rows: Sequence[Mapping], title: str = "") -> Figure:
+    """A log localised: the places of the Viterbi route over the steps, and how unsure the
+    online belief was (entropy). `rows`: the `localization` table."""
+    steps = np.array([r["step"] for r in rows])
+    places = sorted({r["route_place"] for r in rows if r["route_place"] is not None})
+    y = {p: k for k, p in enumerate(places)}
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6), sharex=True, height_ratios=(2, 1))
+    route = np.array([y.get(r["route_place"], np.nan) for r in rows], dtype=float)
+    top.plot(steps, route, ".", ms=3, color="black")[0].set_gid("route")
+    top.set_yticks(range(len(places)), places, fontsize=6)
+    top.set_ylabel("place on the decoded route")
+    ent = np.array([np.nan if r["filter_entropy_bits"] is None else r["filter_entropy_bits"] for r in rows])
+    bottom.plot(steps, ent, lw=1)[0].set_gid("filter-entropy")
+    bottom.set_ylabel("online belief\nentropy (bits)")
+    bottom.set_xlabel("step")
+    top.set_title(title or "Localisation")
+    fig.tight_layout()
+    return fig
