@@ -9,23 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.model.topomap import TopoMap, parse_map
-
-ROOT = Path(__file__).resolve().parents[1]
-EXAMPLES = ROOT / "examples"
-SHARED = ROOT.parent / "shared"
-ACES = SHARED / "data" / "real" / "aces"
-
-
-def tiny_map(lengths: tuple[int, ...] = (2,), openings: bool = True) -> TopoMap:
-    """A straight hallway of len(lengths) corridors, east to west, a door at its first node."""
-    nodes = {f"J{i}": {} for i in range(len(lengths) + 1)}
-    if openings:
-        nodes["J0"] = {"openings": ["N"]}
-    corridors = {
-        f"c{i}": {"from": f"J{i}", "to": f"J{i + 1}", "heading": "E"} for i in range(len(lengths))
-    }
-    return parse_map({"name": "tiny", "nodes": nodes, "corridors": corridors}, source="tiny.yaml")
+from pipeline.model.topomap import TopoMap
+from tests.helpers import EXAMPLES
 
 
 @pytest.fixture(scope="session", autouse=True)

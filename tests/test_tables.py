@@ -8,8 +8,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.errors import ReportsError
-from pipeline.tables import make_table, table_names, table_schema, write_table
 from pipeline.model.traces import NO_READING, Trace, traces_from_table, traces_to_table
+from pipeline.tables import make_table, table_names, table_schema, write_table
 
 
 def test_every_table_has_a_documented_schema():

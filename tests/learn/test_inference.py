@@ -2,56 +2,25 @@
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 import pytest
 
 from pipeline.errors import ModelError
-from pipeline.learn.inference import combo_classes, forward_filter, observation_table, smooth
-from pipeline.model.params import Action, LengthBounds, ModelParams, factory_sensor_model
+from pipeline.learn.inference import (
+    combo_classes,
+    forward_filter,
+    observation_table,
+    smooth,
+)
+from pipeline.model.params import (
+    Action,
+    LengthBounds,
+    ModelParams,
+    factory_sensor_model,
+)
 from pipeline.model.pomdp import compile_pomdp
 from pipeline.model.traces import NO_READING, Trace
-from tests.conftest import tiny_map
-
-
-def dense(pomdp, params):
-    """Dense T[a], shape (A, S, S)."""
-    s = pomdp.n_states
-    values = pomdp.transition_values(params)
-    t = pomdp.transitions
-    out = np.zeros((3, s, s))
-    np.add.at(out, (t.action(s), t.src(s), t.dst.astype(np.int64)), values)
-    return out
-
-
-def brute_force(pomdp, params, trace, initial):
-    """Likelihood and state marginals by summing over every path s_-1, s_0, ..., s_T-1."""
-    T = dense(pomdp, params)
-    lik = observation_table(params.sensor, combo_classes(), trace.reports)[:, pomdp.combo]
-    n, steps = pomdp.n_states, len(trace)
-    total = 0.0
-    marg = np.zeros((steps, n))
-    for path in itertools.product(range(n), repeat=steps + 1):
-        p = initial[path[0]]
-        for t in range(steps):
-            p *= T[trace.actions[t], path[t], path[t + 1]] * lik[t, path[t + 1]]
-            if p == 0.0:
-                break
-        if p:
-            total += p
-            for t in range(steps):
-                marg[t, path[t + 1]] += p
-    return total, marg / total
-
-
-def random_params(pomdp, rng):
-    lengths = {g: rng.dirichlet(np.ones(b.n_chains)) for g, b in pomdp.bounds.items()}
-    return ModelParams(
-        lengths=lengths,
-        sensor=rng.dirichlet(np.ones(5), size=(3, 3)),
-        actuator=rng.dirichlet(np.ones(4), size=3),
-    )
+from tests.helpers import brute_force, dense, random_params, tiny_map
 
 
 @pytest.mark.parametrize("bounds", [LengthBounds(1, 2, True), LengthBounds(2, 3, False)])

@@ -12,12 +12,12 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from typer.testing import CliRunner
 
-from stages.cli import app
 from pipeline.errors import ModelError
+from pipeline.model.topomap import parse_map
 from pipeline.results.export import load_model_json, model_document
 from pipeline.results.plots import learned_layout
-from pipeline.model.topomap import parse_map
-from tests.conftest import EXAMPLES
+from stages.cli import app
+from tests.helpers import EXAMPLES
 
 MAP = EXAMPLES / "koenig96" / "map.yaml"
 TRUTH = EXAMPLES / "koenig96" / "truth.csv"

@@ -8,8 +8,7 @@ import pytest
 from typer.testing import CliRunner
 
 from stages.cli import app
-from tests.conftest import EXAMPLES
-from tests.logfactory import cut, write_recording
+from tests.helpers import EXAMPLES, cut, write_recording
 
 MAP = EXAMPLES / "koenig96" / "map.yaml"
 TRUTH = EXAMPLES / "koenig96" / "truth.csv"

@@ -17,21 +17,13 @@ from pipeline.learn.grow_bw import (
 )
 from pipeline.learn.inference import log_likelihood
 from pipeline.model.params import LengthBounds
-from pipeline.sim.sampling import sample_traces
 from pipeline.model.topomap import parse_map
+from pipeline.sim.sampling import sample_traces
+from tests.helpers import two_corridor_map
 
 PAPER = GrowSettings(x=0, y=0, z=1, p=0.05, q=0.05)
 
 
-def two_corridor_map(**extra):
-    c1 = {"from": "A", "to": "B", "heading": "E", **extra}
-    return parse_map(
-        {
-            "name": "two",
-            "nodes": {"A": {}, "B": {}, "C": {}},
-            "corridors": {"c1": c1, "c2": {"from": "B", "to": "C", "heading": "N"}},
-        }
-    )
 
 
 def test_paper_parameters_start_at_three_and_grow_by_two():

@@ -8,9 +8,9 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
-from stages.cli import app
 from pipeline.tables import table_schema
-from tests.conftest import EXAMPLES
+from stages.cli import app
+from tests.helpers import EXAMPLES
 
 MAP = EXAMPLES / "koenig96" / "map.yaml"
 TRUTH = EXAMPLES / "koenig96" / "truth.csv"

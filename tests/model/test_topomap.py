@@ -8,7 +8,7 @@ import pytest
 
 from pipeline.errors import MapError
 from pipeline.model.topomap import Heading, load_map
-from tests.conftest import ACES, EXAMPLES
+from tests.helpers import ACES, EXAMPLES
 
 GOOD = """\
 name: grid-a

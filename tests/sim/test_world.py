@@ -7,8 +7,8 @@ import re
 
 import numpy as np
 import pytest
+from tests.helpers import EXAMPLES
 
-from conftest import EXAMPLES
 from pipeline.errors import TruthError
 from pipeline.model.topomap import Heading, load_map, parse_map
 from pipeline.model.truth import load_truth

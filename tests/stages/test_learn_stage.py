@@ -6,11 +6,11 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from pipeline.learn.grow_bw import LearnSettings
+from pipeline.model.traces import Trace, traces_to_table
 from pipeline.sim.sampling import sample_traces
 from pipeline.tables import write_table
-from pipeline.model.traces import Trace, traces_to_table
 from stages.learn import learn_reports
-from tests.conftest import EXAMPLES
+from tests.helpers import EXAMPLES
 
 
 def with_room_visit(trace: Trace, at: int, rng: np.random.Generator, steps: int = 25) -> Trace:

@@ -19,8 +19,8 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Bag2Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from pipeline.logs import source as logsource
 from pipeline.errors import LogError
+from pipeline.logs import source as logsource
 from pipeline.logs.convert import row_of
 from pipeline.logs.reader import (
     LASER_SCAN,
@@ -39,8 +39,16 @@ from pipeline.logs.reader import (
 )
 from pipeline.logs.wire import fast_reader
 from pipeline.logs.writer import CONTAINER_OF_FORMAT, FORMATS, LogWriter
-from tests.conftest import ACES
-from tests.logfactory import NAMES, SONARS, STEP_NS, cut, storage_file, write_recording
+from tests.helpers import (
+    ACES,
+    NAMES,
+    SONARS,
+    STEP_NS,
+    cut,
+    storage_file,
+    write_recording,
+)
+
 
 def read_all(path: Path, **kwargs: object) -> list[LogMessage]:
     with open_log(path, **kwargs) as log:  # type: ignore[arg-type]

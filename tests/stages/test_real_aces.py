@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from stages.cli import app
-from tests.conftest import ACES
+from tests.helpers import ACES
 
 pytestmark = pytest.mark.skipif(not (ACES / "bag").exists(), reason="../shared/data/real/aces is not here")
 

@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from pipeline.fleet.learner import bundles
 from pipeline.model.traces import Trace
 from stages.simulate import simulate_log
-from tests.conftest import EXAMPLES
+from tests.helpers import EXAMPLES
 
 MAP = EXAMPLES / "koenig96" / "map.yaml"
 TRUTH = EXAMPLES / "koenig96" / "truth.csv"
@@ -79,7 +79,7 @@ def test_two_nights_become_two_versions_and_a_rerun_changes_nothing(fleet, tmp_p
     assert done == reference  # deterministic
     assert [v[:3] for v in done["versions"]] == [(1, NIGHTS[0], 2), (2, NIGHTS[1], 2)]
     assert all(status == "learned" for _, _, status, _ in done["logs"])
-    from tests.test_catalog import readme_queries
+    from tests.helpers import readme_queries
 
     with duckdb.connect(str(tmp_path / "cat.duckdb"), read_only=True) as con:
         answered = [con.execute(q.replace("'hospital'", "'k96'")).fetchall() for q in readme_queries("## A fleet, every night")]

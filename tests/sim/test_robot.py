@@ -6,20 +6,20 @@ import math
 
 import numpy as np
 import pytest
+from tests.helpers import tiny_map
 
-from conftest import tiny_map
 from pipeline.sim.robot import (
-    DrivingStyle,
     Drive,
+    DrivingStyle,
     OdometryErrors,
     Pause,
     RobotModel,
     Rotate,
     StartPose,
     Trajectory,
-    drive,
     draw_robot,
     draw_start,
+    drive,
     odometry_samples,
     plan_route,
     pose_at,

@@ -6,9 +6,16 @@ import math
 
 import numpy as np
 import pytest
+from tests.helpers import tiny_map
 
-from conftest import tiny_map
-from pipeline.sim.rangesensors import LaserConfig, SonarRing, echo_probability, laser_scans, sensor_poses, sonar_ranges
+from pipeline.sim.rangesensors import (
+    LaserConfig,
+    SonarRing,
+    echo_probability,
+    laser_scans,
+    sensor_poses,
+    sonar_ranges,
+)
 from pipeline.sim.world import World, build_world
 
 N = 400  # readings per pose

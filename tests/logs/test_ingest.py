@@ -13,14 +13,13 @@ import pyarrow.parquet as pq
 import pytest
 
 import stages.ingest as ingest
-from pipeline.logs import source as logsource
 from pipeline.errors import LogError
+from pipeline.logs import source as logsource
 from pipeline.logs.reader import LaserScanRecord, OdometrySample, RangeRecord, open_log
 from pipeline.logs.writer import CONTAINER_OF_FORMAT, FORMATS, LogWriter
 from pipeline.tables import make_table, read_table, table_schema
 from stages.ingest import MANIFEST, ingest_log, ingest_logs
-from tests.conftest import ACES
-from tests.logfactory import NAMES, SONARS, cut, write_recording
+from tests.helpers import ACES, NAMES, SONARS, cut, write_recording
 
 
 @pytest.fixture(scope="module")

@@ -14,46 +14,18 @@ from pipeline.model.params import (
     Outcome,
     SensorClass,
     factory_actuator_model,
-    factory_sensor_model,
 )
 from pipeline.model.pomdp import CORRIDOR_MODELS, compile_pomdp
 from pipeline.model.topomap import Heading
-from tests.conftest import tiny_map
-
-EXACT = np.array([[1.0, 0, 0, 0], [0, 0, 0, 1.0], [0, 1.0, 0, 0]])
-
-
-def params_for(pomdp, actuator=EXACT, lengths=None):
-    lengths = lengths or {g: np.full(b.n_chains, 1 / b.n_chains) for g, b in pomdp.bounds.items()}
-    return ModelParams(lengths, factory_sensor_model(), actuator)
-
-
-def successors(pomdp, values, state, action):
-    t = pomdp.transitions
-    row = int(action) * pomdp.n_states + state
-    lo, hi = t.row_ptr[row], t.row_ptr[row + 1]
-    return {int(d): float(v) for d, v in zip(t.dst[lo:hi], values[lo:hi]) if v > 0}
-
-
-def node_state(pomdp, name, heading):
-    return 4 * list(pomdp.topomap.nodes).index(name) + int(heading)
-
-
-def arrival_steps(pomdp, values, start, steps=40):
-    """Distribution of the number of forward actions from state `start` to the first node,
-    shape (steps,)."""
-    belief = {start: 1.0}
-    arrived = np.zeros(steps)
-    for step in range(1, steps):
-        nxt: dict[int, float] = {}
-        for s, p in belief.items():
-            for d, v in successors(pomdp, values, s, Action.FORWARD).items():
-                if pomdp.locations.node[d // 4] >= 0:
-                    arrived[step] += p * v
-                else:
-                    nxt[d] = nxt.get(d, 0.0) + p * v
-        belief = nxt
-    return arrived
+from tests.helpers import (
+    arrival_steps,
+    expected_linear_size,
+    expected_size,
+    node_state,
+    params_for,
+    successors,
+    tiny_map,
+)
 
 
 def test_exactly_l_forward_actions_cross_chain_l_both_ways():
@@ -128,31 +100,8 @@ def test_open_ended_chain_gives_the_geometric_tail(q):
         assert arrived[length] == pytest.approx(pmf[-1] * (1 - q) * q ** (length - 5))
 
 
-def expected_size(topomap, bounds):
-    """States and transitions by counting: 4 orientations per location, 4 outcomes per move."""
-    states = 4 * len(topomap.nodes)
-    moves = 0
-    for name in topomap.corridors:
-        b = bounds[topomap.group_of(name).name]
-        cells = sum(length - 1 for length in b.lengths)
-        states += 4 * cells
-        moves += 2 * b.n_chains + 2 * cells + (2 if b.open_ended else 0)
-    return states, 2 * 4 * states + 4 * moves
 
 
-def expected_linear_size(topomap, bounds):
-    """The same for the linear model: a corridor has lmax - 1 cells; towards `to` one move
-    per cell below lmin - 1, leave and go on from there, and the last cell's exit (and
-    loop); towards `from` a branch per length and a move per cell (and the loop)."""
-    states = 4 * len(topomap.nodes)
-    moves = 0
-    for name in topomap.corridors:
-        b = bounds[topomap.group_of(name).name]
-        states += 4 * (b.lmax - 1)
-        loop = 1 if b.open_ended else 0
-        moves += (b.lmin - 1) + 2 * (b.lmax - b.lmin) + 1 + loop  # towards `to`
-        moves += b.n_chains + (b.lmax - 1) + loop  # towards `from`
-    return states, 2 * 4 * states + 4 * moves
 
 
 EXPECTED_SIZE = {"parallel": expected_size, "linear": expected_linear_size}

@@ -16,20 +16,22 @@ from pipeline.learn.grow_bw import LearnSettings, learn
 from pipeline.learn.inference import smooth
 from pipeline.model.params import Action, LengthBounds, ModelParams, Priors, Report
 from pipeline.model.pomdp import compile_pomdp, length_hazards, lengths_from_hazards
-from pipeline.sim.sampling import sample_traces, true_model
 from pipeline.model.topomap import Heading
 from pipeline.model.traces import Trace
-from tests.conftest import tiny_map
-from tests.test_baum_welch import perfect_sensor, tied_map
-from tests.test_grow_bw import two_corridor_map
-from tests.test_inference import brute_force, random_params
-from tests.test_pomdp import (
+from pipeline.sim.sampling import sample_traces, true_model
+from tests.helpers import (
     EXACT,
     arrival_steps,
+    brute_force,
     expected_linear_size,
     node_state,
     params_for,
+    perfect_sensor,
+    random_params,
     successors,
+    tied_map,
+    tiny_map,
+    two_corridor_map,
 )
 
 

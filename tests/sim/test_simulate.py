@@ -8,10 +8,12 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from tests.helpers import EXAMPLES
 
-from conftest import EXAMPLES
 from pipeline.errors import GrowbwError, TruthError
 from pipeline.logs.reader import open_log
+from pipeline.model.topomap import load_map
+from pipeline.model.truth import load_truth
 from pipeline.sim.simulator import (
     OdometryEvent,
     RangeEvent,
@@ -22,8 +24,6 @@ from pipeline.sim.simulator import (
     run,
     simulation_events,
 )
-from pipeline.model.topomap import load_map
-from pipeline.model.truth import load_truth
 from pipeline.sim.world import build_world
 from stages.simulate import ROUTE_SCHEMA, format_for, route_path_for, simulate_log
 

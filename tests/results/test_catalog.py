@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from pipeline.results.catalog import register_runs
-from stages.cli import app
 from pipeline.errors import GrowbwError
+from pipeline.model.traces import traces_to_table
+from pipeline.results.catalog import register_runs
 from pipeline.sim.sampling import sample_traces
 from pipeline.tables import write_table
-from pipeline.model.traces import traces_to_table
-from tests.conftest import EXAMPLES
+from stages.cli import app
+from tests.helpers import EXAMPLES, readme_queries
 
 MAP = EXAMPLES / "koenig96" / "map.yaml"
 
@@ -98,15 +98,6 @@ def test_a_table_is_not_a_catalog(two_runs):
     assert r.exit_code == 2 and "corridors.parquet: a table, not a run directory or a catalog" in r.output
 
 
-def readme_queries(after: str) -> list[str]:
-    """The SQL statements of the README's first ```sql block after the heading `after`."""
-    import re
-
-    from tests.conftest import ROOT
-
-    text = (ROOT / "README.md").read_text()
-    block = re.search(r"```sql\n(.*?)```", text[text.index(after):], flags=re.S).group(1)
-    return [q.strip() for q in re.sub(r"--[^\n]*", "", block).split(";") if q.strip()]
 
 
 def test_the_readme_s_queries_run_on_a_catalog(two_runs):

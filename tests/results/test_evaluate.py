@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 
 from pipeline.errors import TruthError
+from pipeline.model.truth import load_truth
 from pipeline.results.evaluate import evaluate_corridors
 from pipeline.tables import make_table
-from pipeline.model.truth import load_truth
 
 
 def corridors(rows):

@@ -7,12 +7,12 @@ import pytest
 
 from pipeline.errors import ModelError
 from pipeline.learn.estep import EStepPlan, e_step, plan_e_step
+from pipeline.learn.grow_bw import initial_params
 from pipeline.learn.inference import model_arrays
 from pipeline.model.params import LengthBounds
 from pipeline.model.pomdp import compile_pomdp
-from pipeline.sim.sampling import sample_traces
-from pipeline.learn.grow_bw import initial_params
 from pipeline.model.traces import Trace
+from pipeline.sim.sampling import sample_traces
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +60,7 @@ def test_threads_give_the_same_counts(problem):
 
 @pytest.mark.parametrize("plan", [EStepPlan("memory"), EStepPlan("checkpoint", block=9), EStepPlan("window", block=30, overlap=15)])
 def test_an_unexplained_step_is_left_out_in_every_mode(plan):
-    from tests.test_baum_welch import EXACT, dead_end_trace  # a 2..4 m dead-end hallway
+    from tests.helpers import EXACT, dead_end_trace
 
     pomdp, params, _, start = dead_end_trace(5)
     params = type(params)(params.lengths, params.sensor, EXACT)

@@ -9,15 +9,14 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
-from stages.cli import app
 from pipeline.learn.inference import combo_classes, forward_filter, observation_table
 from pipeline.learn.localize import BeliefTracker, decoded, filtered, prune_model
 from pipeline.model.params import LengthBounds
 from pipeline.model.pomdp import compile_pomdp
-from pipeline.sim.sampling import sample_traces, true_model
 from pipeline.model.traces import Trace
-from tests.conftest import EXAMPLES, tiny_map
-from tests.test_inference import dense, random_params
+from pipeline.sim.sampling import sample_traces, true_model
+from stages.cli import app
+from tests.helpers import EXAMPLES, dense, random_params, tiny_map
 
 
 def brute_force_route(pomdp, params, trace):
@@ -64,7 +63,7 @@ def test_the_route_and_the_belief_in_blocks_and_online(koenig96, koenig96_truth,
 
 
 def test_an_unexplained_step_restarts_the_route():
-    from tests.test_baum_welch import EXACT, dead_end_trace
+    from tests.helpers import EXACT, dead_end_trace
 
     pomdp, params, _, _ = dead_end_trace(5)
     params = type(params)(params.lengths, params.sensor, EXACT)
@@ -82,7 +81,11 @@ def test_pruning_drops_negligible_chains(koenig96):
         p = np.full(13, 1e-5)
         p[5:8] = [0.2, 0.6, 0.2]
         lengths[g.name] = p / p.sum()
-    from pipeline.model.params import ModelParams, factory_actuator_model, factory_sensor_model
+    from pipeline.model.params import (
+        ModelParams,
+        factory_actuator_model,
+        factory_sensor_model,
+    )
 
     pruned, params = prune_model(pomdp, ModelParams(lengths, factory_sensor_model(), factory_actuator_model()), mass=1e-3)
     assert pruned.n_states < pomdp.n_states / 3
@@ -96,7 +99,11 @@ def test_pruning_keeps_an_open_top_that_holds_mass(koenig96):
     bounds = {g.name: LengthBounds(2, 9) for g in koenig96.groups}
     pomdp = compile_pomdp(koenig96, bounds)
     p = np.array([1e-6, 1e-6, 1e-6, 1e-6, 0.3, 0.3, 0.2, 0.2 - 4e-6])
-    from pipeline.model.params import ModelParams, factory_actuator_model, factory_sensor_model
+    from pipeline.model.params import (
+        ModelParams,
+        factory_actuator_model,
+        factory_sensor_model,
+    )
 
     pruned, params = prune_model(
         pomdp, ModelParams({g.name: p for g in koenig96.groups}, factory_sensor_model(), factory_actuator_model())

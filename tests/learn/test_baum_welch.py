@@ -9,7 +9,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.learn.baum_welch import ConvergenceMonitor, baum_welch, expected_counts, m_step
+from pipeline.learn.baum_welch import (
+    ConvergenceMonitor,
+    baum_welch,
+    expected_counts,
+    m_step,
+)
 from pipeline.learn.inference import log_likelihood
 from pipeline.model.params import (
     Action,
@@ -21,37 +26,10 @@ from pipeline.model.params import (
     factory_sensor_model,
 )
 from pipeline.model.pomdp import CORRIDOR_MODELS, compile_pomdp
-from pipeline.sim.sampling import sample_traces, true_model
-from pipeline.model.topomap import Heading, parse_map
+from pipeline.model.topomap import Heading
 from pipeline.model.traces import NO_READING, Trace
-from tests.conftest import tiny_map
-
-EXACT = np.array([[1.0, 0, 0, 0], [0, 0, 0, 1.0], [0, 1.0, 0, 0]])
-
-
-def perfect_sensor() -> np.ndarray:
-    """Front: walls as walls, open corridor as nothing; sides: nothing beside walls, doors
-    as small openings, corridors as large ones."""
-    s = np.full((3, 3, 5), 0.2)
-    s[0, 0] = [0, 1, 0, 0, 0]
-    s[0, 1] = [1, 0, 0, 0, 0]
-    s[1:, 0] = [1, 0, 0, 0, 0]
-    s[1:, 1] = [0, 0, 0, 0, 1]
-    s[1:, 2] = [0, 0, 1, 0, 0]
-    return s
-
-
-def dead_end_trace(forwards: int) -> tuple:
-    topomap = tiny_map((3,), openings=False)
-    pomdp = compile_pomdp(topomap, {"c0": LengthBounds(2, 4, open_ended=False)})
-    params = ModelParams({"c0": np.full(3, 1 / 3)}, perfect_sensor(), EXACT)
-    reports = np.full((forwards, 3), NO_READING)
-    reports[:, 0] = Report.NOTHING
-    reports[-1, 0] = Report.WALL
-    trace = Trace("hall", [Action.FORWARD] * forwards, reports)
-    start = np.zeros(pomdp.n_states)
-    start[4 * 0 + Heading.E] = 1.0  # at J0, facing the hallway
-    return pomdp, params, trace, start
+from pipeline.sim.sampling import sample_traces, true_model
+from tests.helpers import EXACT, dead_end_trace, perfect_sensor, tied_map, tiny_map
 
 
 def test_hand_worked_answer_and_the_coin_flip():
@@ -66,18 +44,6 @@ def test_hand_worked_answer_and_the_coin_flip():
     np.testing.assert_allclose(bayes.lengths["c0"], [0.25, 0.5, 0.25])
 
 
-def tied_map():
-    """A - c1 - B - c2 - C eastwards, a door north of B, c1 and c2 equally long."""
-    text = {
-        "name": "tied",
-        "nodes": {"A": {}, "B": {"openings": ["N"]}, "C": {}},
-        "corridors": {
-            "c1": {"from": "A", "to": "B", "heading": "E"},
-            "c2": {"from": "B", "to": "C", "heading": "E"},
-        },
-        "equal_length": [["c1", "c2"]],
-    }
-    return parse_map(text)
 
 
 def test_tied_lengths_pool_both_ends_of_every_member():
