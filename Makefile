@@ -6,12 +6,13 @@ STAMP  := $(VENV)/.installed-stamp
 SEED   ?= 1
 ARGS   ?=
 
-.PHONY: setup test learn paper matrix nightly localization bench clean help
+.PHONY: setup test lint learn paper matrix nightly localization bench clean help
 
 help:
 	@echo "make setup                         create .venv with growbw installed"
 	@echo "make learn [LOG=run.mcap MAP=map.yaml OUT=dir]   learn a log (no LOG: simulate the example)"
 	@echo "make test                          run the tests"
+	@echo "make lint                          import layers, ruff and mypy"
 	@echo "make paper                         the paper's Table 1 on the koenig96 example"
 	@echo "make matrix                        every example x sensor x container, simulated and learned"
 	@echo "make nightly FLEET=dir SITE=name   the fleet batch"
@@ -19,14 +20,21 @@ help:
 	@echo "make bench                         speed and memory against their targets (data/derived/bench.json)"
 
 $(STAMP): pyproject.toml requirements.lock
+	@echo "make: installing growbw and its pinned dependencies into $(VENV)/ (about a minute, once)"
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -c requirements.lock -e '.[test]'
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -c requirements.lock -e '.[test,lint]'
+	@echo "make: $(VENV)/ is ready ($(BIN)/growbw)"
 	@touch $(STAMP)
 
 setup: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q $(ARGS)
+
+lint: $(STAMP)
+	$(BIN)/lint-imports
+	$(BIN)/ruff check .
+	$(BIN)/mypy pipeline stages
 
 ifdef LOG
 OUT ?= data/derived/runs/$(notdir $(basename $(patsubst %/,%,$(LOG))))

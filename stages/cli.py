@@ -49,7 +49,7 @@ def user_errors(func: F) -> F:
             raise typer.Exit(code=130) from None
         except (typer.Exit, typer.Abort):
             raise
-        except Exception as err:  # a bug: say so in one line
+        except Exception as err:  # noqa: BLE001 - a bug: say so in one line
             if os.environ.get("GROWBW_DEBUG"):
                 traceback.print_exc()
             where = traceback.extract_tb(err.__traceback__)[-1]
@@ -349,4 +349,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -25,6 +25,7 @@ import os
 import shutil
 import signal
 import time
+from typing import Any
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -176,7 +177,7 @@ def _register(con: duckdb.DuckDBPyConnection, site: str, logs: Sequence[FleetLog
 
 
 def _prepare_logs(
-    con: duckdb.DuckDBPyConnection, site: str, workspace: Path, client, outcome: NightlyOutcome, progress: Progress
+    con: duckdb.DuckDBPyConnection, site: str, workspace: Path, client: Any, outcome: NightlyOutcome, progress: Progress
 ) -> None:
     """Ingest and discretise every new log, a task each; record each as it finishes."""
     rows = con.execute(
@@ -188,7 +189,7 @@ def _prepare_logs(
     if client is None:
         results = ((digest, process_log(path, work(digest))) for digest, path in rows)
     else:
-        from dask.distributed import as_completed
+        from dask.distributed import as_completed  # noqa: PLC0415 (dask is slow to import)
 
         # the biggest logs first, so that no worker is left with a long one at the end
         by_size = sorted(rows, key=lambda row: sum(f.stat().st_size for f in tree_files(Path(row[1]))), reverse=True)
@@ -373,7 +374,7 @@ def nightly(
             if pending:
                 client = None
                 if distributed:
-                    from pipeline.fleet.cluster import DaskRunner, dask_client
+                    from pipeline.fleet.cluster import DaskRunner, dask_client  # noqa: PLC0415
 
                     client = stack.enter_context(dask_client(scheduler, workers))
                 _prepare_logs(con, site, workspace, client, outcome, say)

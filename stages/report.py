@@ -25,7 +25,7 @@ __all__ = ["write_map_copy", "write_pictures", "write_report", "report_run"]
 
 
 def write_map_copy(run_dir: Path, topomap: TopoMap) -> Path:
-    import io
+    import io  # noqa: PLC0415
 
     buf = io.StringIO()
     YAML().dump(map_to_spec(topomap), buf)

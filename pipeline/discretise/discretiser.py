@@ -117,7 +117,9 @@ class Odometry:
     yaw_rad: np.ndarray
 
     @classmethod
-    def from_arrays(cls, t_ns, x_m, y_m, yaw_rad) -> Odometry:
+    def from_arrays(
+        cls, t_ns: np.typing.ArrayLike, x_m: np.typing.ArrayLike, y_m: np.typing.ArrayLike, yaw_rad: np.typing.ArrayLike
+    ) -> Odometry:
         t = np.asarray(t_ns, dtype=np.int64)
         order = np.argsort(t, kind="stable")
         return cls(
@@ -446,7 +448,14 @@ def _snap(ref: float, g: float) -> float:
     return g + QUARTER * round((ref - g) / QUARTER)
 
 
-def _motion(steps, sample_segment, sample_s, sample_ref, n_segments, odometry=None) -> Motion:
+def _motion(
+    steps: list[tuple[int, int, int, float, bool]],
+    sample_segment: np.ndarray,
+    sample_s: np.ndarray,
+    sample_ref: np.ndarray,
+    n_segments: int,
+    odometry: Odometry | None = None,
+) -> Motion:
     k = np.array([st[0] for st in steps], dtype=np.int64)
     t = odometry.t_ns[k] if odometry is not None and len(k) else np.zeros(0, dtype=np.int64)
     return Motion(

@@ -48,7 +48,7 @@ class DaskRunner:
 def dask_client(scheduler: str | None = None, workers: int | None = None) -> Iterator[object]:
     """A client of an existing scheduler, or of a local cluster of `workers` processes
     (default: every core), closed on exit."""
-    from dask.distributed import Client, LocalCluster
+    from dask.distributed import Client, LocalCluster  # noqa: PLC0415 (dask is slow to import)
 
     if scheduler:
         try:

@@ -16,16 +16,21 @@ unsure of the pose.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pipeline.learn.inference import forward_blocks, model_arrays, observation_table
+from pipeline.learn.inference import ModelArrays, forward_blocks, model_arrays, observation_table
 from pipeline.learn.kernels import forward_pass, viterbi_pass
 from pipeline.model.params import LengthBounds, ModelParams
 from pipeline.model.pomdp import Pomdp, compile_pomdp
 from pipeline.learn.posteriors import PlaceIndex, summarise
 from pipeline.model.traces import Trace
+
+if TYPE_CHECKING:
+    import pyarrow as pa
 
 __all__ = [
     "StepBelief",
@@ -129,7 +134,7 @@ def decoded(pomdp: Pomdp, params: ModelParams, trace: Trace, block: int | None =
 
 
 def _decode_stretch(
-    arrays, log_val: np.ndarray, log_lik, trace: Trace, start: int, size: int, route: np.ndarray
+    arrays: ModelArrays, log_val: np.ndarray, log_lik: Callable[[int, int], np.ndarray], trace: Trace, start: int, size: int, route: np.ndarray
 ) -> int:
     """Viterbi from `start` (unsure of the pose) up to the trace's end or the first step no
     state explains; fills `route` for the stretch and returns where it stopped."""
@@ -200,11 +205,11 @@ def prune_model(
     return pruned, ModelParams(lengths, params.sensor, params.actuator)
 
 
-def localization_table(pomdp: Pomdp, params: ModelParams, trace: Trace, run_id: str):
+def localization_table(pomdp: Pomdp, params: ModelParams, trace: Trace, run_id: str) -> pa.Table:
     """The `localization` table of one log: filtered belief and Viterbi route per step."""
-    from pipeline.model.params import Action
-    from pipeline.tables import make_table
-    from pipeline.model.topomap import Heading
+    from pipeline.model.params import Action  # noqa: PLC0415
+    from pipeline.model.topomap import Heading  # noqa: PLC0415
+    from pipeline.tables import make_table  # noqa: PLC0415
 
     index = PlaceIndex(pomdp)
     f = filtered(pomdp, params, trace)

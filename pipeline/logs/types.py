@@ -92,7 +92,7 @@ class LaserScanRecord:
             self.ranges_m, other.ranges_m, equal_nan=True
         )
 
-    __hash__ = None  # type: ignore[assignment]
+    __hash__ = None
 
 
 @dataclass(frozen=True, slots=True)

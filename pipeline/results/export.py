@@ -199,7 +199,7 @@ def load_model_json(path: Path) -> LoadedModel:
     values = pomdp.transition_values(params)
     n = pomdp.n_states
     for action in Action:
-        row_ptr, dst, probability = loaded.transition_matrix(action.label)
+        _, dst, probability = loaded.transition_matrix(action.label)
         lo = int(pomdp.transitions.row_ptr[action * n])
         hi = int(pomdp.transitions.row_ptr[(action + 1) * n])
         same = (

@@ -51,7 +51,7 @@ def corridors_table(pomdp: Pomdp, params: ModelParams, settings: LearnSettings, 
         "sketch_m",
     )}
     rows["run_id"] = [run_id] * len(topomap.corridors)
-    for name, corridor in topomap.corridors.items():
+    for name in topomap.corridors:
         group = topomap.group_of(name)
         bounds = pomdp.bounds[group.name]
         length, probability = most_probable_length(params.lengths[group.name], bounds, pomdp.q)

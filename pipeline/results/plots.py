@@ -20,12 +20,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
 
-from pipeline.tables import atomic_write_bytes  # noqa: E402
-from pipeline.model.topomap import TopoMap  # noqa: E402
+from pipeline.tables import atomic_write_bytes
+from pipeline.model.topomap import TopoMap
 
 __all__ = [
     "learned_layout",
