@@ -10,26 +10,109 @@ import functools
 import os
 import sys
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
 import typer
+from typer.core import TyperGroup
 
 from pipeline.errors import GrowbwError
 from pipeline.progress import Progress
-from pipeline.settings import DEFAULT_CATALOG, GrowSettings, LearnSettings
+from pipeline.settings import (
+    DEFAULT_CATALOG,
+    Algorithm,
+    CorridorModel,
+    EStepMode,
+    GrowSettings,
+    LearnSettings,
+)
 
 __all__ = ["app", "main"]
 
+LEARN = LearnSettings()
+"""The defaults every option of `learn` shows and starts from."""
+GROW = LEARN.grow
+
+
+class OneLineErrors(TyperGroup):
+    """The `growbw` group: a usage mistake (bad option value, missing argument) is one line
+    on stderr with exit 2, as a bad input is; the command list shows whole descriptions."""
+
+    def main(
+        self,
+        args: Sequence[str] | None = None,
+        prog_name: str | None = None,
+        complete_var: str | None = None,
+        standalone_mode: bool = True,
+        windows_expand_args: bool = True,
+        **extra: Any,
+    ) -> Any:
+        run = functools.partial(super().main, args, prog_name, complete_var, False, windows_expand_args, **extra)
+        if not standalone_mode:
+            return run()
+        try:
+            code = run()
+        except typer.TyperException as err:  # typer's (vendored click's) usage errors
+            if type(err).__name__ == "NoArgsIsHelpError":  # `growbw` alone: the help
+                typer.echo(err.format_message(), err=True)
+            else:
+                ctx = getattr(err, "ctx", None)
+                where = ctx.command_path if ctx is not None else "growbw"
+                typer.echo(f"{where}: {err.format_message()}", err=True)
+            sys.exit(err.exit_code)
+        except typer.Abort:
+            typer.echo("aborted", err=True)
+            sys.exit(1)
+        sys.exit(code if isinstance(code, int) else 0)
+
+    def format_commands(self, ctx: Any, formatter: Any) -> None:
+        # click's would cut each description to fit one line; these wrap instead
+        rows = []
+        for name in self.list_commands(ctx):
+            command = self.get_command(ctx, name)
+            if command is not None and not command.hidden:
+                rows.append((name, command.get_short_help_str(limit=1_000)))
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
+
+
 app = typer.Typer(
     name="growbw",
+    cls=OneLineErrors,
     help="Learn corridor lengths, sensor and actuator models from robot logs (GROW-BW).",
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_show_locals=False,
     rich_markup_mode=None,
 )
+
+
+def package_version() -> str:
+    """The installed growbw's version (from its metadata; `unknown` when run from a tree)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("growbw")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def _show_version(value: bool) -> None:
+    if value:
+        typer.echo(f"growbw {package_version()}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _growbw(
+    version: Annotated[
+        bool,
+        typer.Option("--version", callback=_show_version, is_eager=True, help="print growbw's version and exit"),
+    ] = False,
+) -> None:
+    """Learn corridor lengths, sensor and actuator models from robot logs (GROW-BW)."""
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -116,46 +199,36 @@ def learn(
     inputs: Annotated[list[Path], typer.Argument(help="logs (.mcap, .bag, ROS 2 bag directories) or reports tables (.parquet)")],
     map_path: Annotated[Path, typer.Option("--map", exists=True, dir_okay=False, help="topological map (YAML)")],
     out: Annotated[Path, typer.Option("--out", file_okay=False, help="directory for the learned tables")],
-    algorithm: Annotated[str, typer.Option(help="grow-bw or bw")] = "grow-bw",
-    min_m: Annotated[int, typer.Option("--min-m", min=1, help="shortest length of corridors the map leaves open")] = 2,
-    max_m: Annotated[int | None, typer.Option("--max-m", min=2, help="cap on growth (grow-bw, default 50) or fixed lmax (bw, default 14)")] = None,
-    iterations: Annotated[int, typer.Option(min=1, help="most EM iterations per Baum-Welch call")] = 100,
-    tol: Annotated[float, typer.Option(min=0.0, help="EM stops when the log-likelihood gains less")] = 1e-2,
-    memory_mb: Annotated[int | None, typer.Option("--memory-mb", min=1, help="bound on the learner's memory, MiB (default 2048): picks checkpoints or time windows for long logs")] = None,
-    e_step: Annotated[str | None, typer.Option("--e-step", help="force memory, checkpoint (exact) or window (approximate)")] = None,
-    workers: Annotated[int | None, typer.Option(min=1, help="threads for the E-step (default: every core)")] = None,
-    seed: Annotated[int, typer.Option(help="seed of the run")] = 0,
-    x: Annotated[int, typer.Option("--x", min=0, help="GROW-BW X: initial range above lmin")] = 0,
-    y: Annotated[int, typer.Option("--y", min=0, help="GROW-BW Y: top of the range below lmax")] = 0,
-    z: Annotated[int, typer.Option("--z", min=0, help="GROW-BW Z: growth step minus one")] = 1,
-    p: Annotated[float, typer.Option("--p", min=0.0, max=1.0, help="GROW-BW P: top mass that triggers growth")] = 0.05,
-    q: Annotated[float, typer.Option("--q", min=0.0, max=1.0, help="self-transition probability of open-ended chains")] = 0.5,
+    algorithm: Annotated[Algorithm, typer.Option(help="grow-bw (growing length ranges) or bw (plain Baum-Welch)")] = LEARN.algorithm,
+    min_m: Annotated[int, typer.Option("--min-m", help="shortest length of corridors the map leaves open")] = LEARN.min_m,
+    max_m: Annotated[int | None, typer.Option("--max-m", help="cap on growth (grow-bw, default 50) or fixed lmax (bw, default 14)")] = LEARN.max_m,
+    iterations: Annotated[int, typer.Option(help="most EM iterations per Baum-Welch call")] = LEARN.iterations,
+    tol: Annotated[float, typer.Option(help="EM stops when the log-likelihood gains less")] = LEARN.tol,
+    memory_mb: Annotated[int | None, typer.Option("--memory-mb", help="bound on the learner's memory, MiB (default 2048): picks checkpoints or time windows for long logs")] = LEARN.memory_mb,
+    e_step: Annotated[EStepMode | None, typer.Option("--e-step", help="force memory, checkpoint (exact) or window (approximate)")] = LEARN.e_step,
+    workers: Annotated[int | None, typer.Option(help="threads for the E-step (default: every core)")] = LEARN.workers,
+    seed: Annotated[int, typer.Option(help="seed of the run")] = LEARN.seed,
+    first_range_m: Annotated[int, typer.Option("--first-range-m", "--x", help="GROW-BW's X: the first range runs from lmin to lmin + X + 1 m")] = GROW.x,
+    top_m: Annotated[int, typer.Option("--top-m", "--y", help="GROW-BW's Y: a range's top, whose mass decides growth, is its lengths from lmax - Y up")] = GROW.y,
+    grow_by_m: Annotated[int, typer.Option("--grow-by-m", "--z", help="GROW-BW's Z: a range grows by Z + 1 m")] = GROW.z,
+    grow_mass: Annotated[float, typer.Option("--grow-mass", "--p", help="GROW-BW's P: a range grows when its top holds more than this probability")] = GROW.p,
+    loop_probability: Annotated[float, typer.Option("--loop-probability", "--q", help="GROW-BW's Q: self-transition probability of a range's open-ended chain (the paper's 0.05)")] = GROW.q,
     force: Annotated[bool, typer.Option(help="learn again even if the output is up to date")] = False,
-    no_xy: Annotated[bool, typer.Option("--no-xy", help="ignore the map's sketch coordinates as a length guess")] = False,
-    corridor_model: Annotated[str, typer.Option("--corridor-model", help="parallel (a chain per length, the paper's) or linear (states linear in the length, less exact)")] = "parallel",
+    no_xy: Annotated[bool, typer.Option("--no-xy", help="ignore the map's sketch coordinates as a length guess")] = not LEARN.use_xy,
+    corridor_model: Annotated[CorridorModel, typer.Option("--corridor-model", help="parallel (a chain per length, the paper's) or linear (states linear in the length, less exact)")] = LEARN.corridor_model,
     topic: TopicOption = None,
     catalog: CatalogOption = DEFAULT_CATALOG,
 ) -> None:
     """Learn the map's lengths and the robot's models from logs or reports; write the tables into OUT."""
     from stages.learn import learn_inputs
 
-    if algorithm not in ("grow-bw", "bw"):
-        raise GrowbwError(f"--algorithm: {algorithm!r} is not one of grow-bw, bw")
-    if not 0.0 < q < 1.0:
-        raise GrowbwError(f"--q: {q} must be strictly between 0 and 1")
-    if corridor_model not in ("parallel", "linear"):
-        raise GrowbwError(f"--corridor-model: {corridor_model!r} is not one of parallel, linear")
-    if e_step not in (None, "memory", "checkpoint", "window"):
-        raise GrowbwError(f"--e-step: {e_step!r} is not one of memory, checkpoint, window")
-    if max_m is not None and max_m < min_m:
-        raise GrowbwError(f"--max-m {max_m} is below --min-m {min_m}")
-    settings = LearnSettings(
+    settings = LearnSettings(  # checks every value: a bad one is a one-line SettingsError
         algorithm=algorithm,
         min_m=min_m,
         max_m=max_m,
         iterations=iterations,
         tol=tol,
-        grow=GrowSettings(x=x, y=y, z=z, p=p, q=q),
+        grow=GrowSettings(x=first_range_m, y=top_m, z=grow_by_m, p=grow_mass, q=loop_probability),
         seed=seed,
         memory_mb=memory_mb,
         e_step=e_step,
@@ -181,7 +254,7 @@ def simulate(
     map_path: Annotated[Path, typer.Option("--map", exists=True, dir_okay=False, help="topological map")],
     truth: Annotated[Path, typer.Option(exists=True, dir_okay=False, help="true lengths (CSV)")],
     out: Annotated[Path, typer.Option(help="the log to write (.mcap, .bag, or a ROS 2 bag directory)")],
-    seed: Annotated[int, typer.Option()] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="seed of the simulation")] = 0,
     coverage: Annotated[int, typer.Option(min=1, help="traversals of every corridor")] = 1,
     sensor: Annotated[str, typer.Option(help="laser or sonar")] = "laser",
     fmt: Annotated[str | None, typer.Option("--format", help="mcap, ros1, ros2db3 or ros2 (MCAP storage); default from LOG's name: .mcap, .bag, or a directory (ros2)")] = None,
@@ -260,7 +333,7 @@ def sample(
     map_path: Annotated[Path, typer.Option("--map", exists=True, dir_okay=False)],
     truth: Annotated[Path, typer.Option(exists=True, dir_okay=False)],
     out: Annotated[Path, typer.Option(help="reports table to write (.parquet)")],
-    seed: Annotated[int, typer.Option()] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="seed of the sampling")] = 0,
     coverage: Annotated[int, typer.Option(min=1, help="traversals of every corridor")] = 1,
     traces: Annotated[int, typer.Option(min=1, help="number of traces")] = 2,
 ) -> None:

@@ -376,7 +376,7 @@ def nightly(
                 if distributed:
                     from pipeline.fleet.cluster import DaskRunner, dask_client  # noqa: PLC0415
 
-                    client = stack.enter_context(dask_client(scheduler, workers))
+                    client = stack.enter_context(dask_client(scheduler, workers, say))
                 _prepare_logs(con, site, workspace, client, outcome, say)
                 runner = DaskRunner(client) if client is not None else None
                 _learn_nights(con, site, topomap, workspace, settings, runner, outcome, say)

@@ -9,7 +9,7 @@ write Parquet where the driver looks.
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import replace
 
 from pipeline.learn.baum_welch import SufficientStats
@@ -45,12 +45,16 @@ class DaskRunner:
 
 
 @contextlib.contextmanager
-def dask_client(scheduler: str | None = None, workers: int | None = None) -> Iterator[object]:
+def dask_client(
+    scheduler: str | None = None, workers: int | None = None, progress: Callable[[str], None] | None = None
+) -> Iterator[object]:
     """A client of an existing scheduler, or of a local cluster of `workers` processes
-    (default: every core), closed on exit."""
+    (default: every core), closed on exit; `progress` hears while it starts (seconds)."""
+    say = progress or (lambda message: None)
     from dask.distributed import Client, LocalCluster  # noqa: PLC0415 (dask is slow to import)
 
     if scheduler:
+        say(f"connecting to the Dask scheduler at {scheduler}")
         try:
             client = Client(scheduler, timeout="10s")
         except (OSError, TimeoutError) as err:
@@ -60,11 +64,14 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
         finally:
             client.close()
         return
+    n_workers = workers or default_workers()
+    say(f"starting a local Dask cluster of {n_workers} worker process(es)")
     cluster = LocalCluster(
-        n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
+        n_workers=n_workers, threads_per_worker=1, processes=True,
         dashboard_address=None, host="127.0.0.1",
     )
     client = Client(cluster)
+    say("the Dask cluster is up")
     try:
         yield client
     finally:

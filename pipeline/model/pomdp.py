@@ -47,6 +47,7 @@ from pipeline.model.params import (
     SensorClass,
 )
 from pipeline.model.topomap import Corridor, Heading, TopoMap
+from pipeline.settings import DEFAULT_Q, CorridorModel
 
 __all__ = [
     "Locations",
@@ -62,7 +63,7 @@ __all__ = [
 N_COMBOS = N_CLASSES**3
 """Number of (front, left, right) true-class triples a state can have."""
 
-CORRIDOR_MODELS = ("parallel", "linear")
+CORRIDOR_MODELS = tuple(CorridorModel)
 """How a corridor's length uncertainty is modelled (see the module docstring)."""
 
 
@@ -360,8 +361,8 @@ def _linear_chain(
 def compile_pomdp(
     topomap: TopoMap,
     bounds: Mapping[str, LengthBounds],
-    q: float = 0.05,
-    corridor_model: str = "parallel",
+    q: float = DEFAULT_Q,
+    corridor_model: str = CorridorModel.PARALLEL,
 ) -> Pomdp:
     """Compile the map into a POMDP with the given per-group length bounds.
 

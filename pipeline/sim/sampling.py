@@ -26,6 +26,7 @@ from pipeline.model.pomdp import Pomdp, compile_pomdp
 from pipeline.sim.routes import corridor_between, coverage_walk
 from pipeline.model.topomap import Heading, TopoMap
 from pipeline.model.traces import Trace
+from pipeline.settings import DEFAULT_Q
 
 __all__ = ["SampledTrace", "true_model", "sample_trace", "sample_traces"]
 
@@ -44,7 +45,7 @@ def true_model(
     truth: Mapping[str, int],
     sensor: np.ndarray | None = None,
     actuator: np.ndarray | None = None,
-    q: float = 0.05,
+    q: float = DEFAULT_Q,
 ) -> tuple[Pomdp, ModelParams]:
     """The POMDP with each corridor's true length as its only chain."""
     bounds = {}

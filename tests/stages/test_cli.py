@@ -8,8 +8,11 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
+import stages.learn
+from pipeline.errors import GrowbwError
+from pipeline.settings import Algorithm, EStepMode, GrowSettings, LearnSettings
 from pipeline.tables import table_schema
-from stages.cli import app
+from stages.cli import app, package_version
 from tests.helpers import EXAMPLES
 
 MAP = EXAMPLES / "koenig96" / "map.yaml"
@@ -90,7 +93,9 @@ def test_bad_reports_and_truth(tmp_path, learned):
     r = CliRunner().invoke(app, ["evaluate", str(learned), "--truth", str(truth)])
     assert r.exit_code == 2 and r.output.strip() == f"{truth}: line 2: length_m 'four' is not a whole number"
     r = CliRunner().invoke(app, ["learn", str(learned / "reports.parquet"), "--map", str(MAP), "--out", str(tmp_path / "o"), "--algorithm", "em"])
-    assert r.exit_code == 2 and "--algorithm: 'em' is not one of grow-bw, bw" in r.output
+    assert r.exit_code == 2 and r.output.strip() == (
+        "growbw learn: Invalid value for '--algorithm': Value error, 'em' is not one of 'grow-bw', 'bw'."
+    )
     r = CliRunner().invoke(app, ["learn", str(learned / "reports.parquet"), "--map", str(MAP), "--out", str(tmp_path / "o"), "--min-m", "10", "--max-m", "5"])
     assert r.exit_code == 2 and "--max-m 5 is below --min-m 10" in r.output
     r = CliRunner().invoke(app, ["learn", str(learned / "reports.parquet"), "--map", str(MAP), "--out", str(truth)])
@@ -106,3 +111,89 @@ def test_bad_reports_and_truth(tmp_path, learned):
 def test_memory_bound_is_enforced(tmp_path, learned):
     r = CliRunner().invoke(app, ["learn", str(learned / "reports.parquet"), "--map", str(MAP), "--out", str(tmp_path / "o"), "--memory-mb", "1", "--algorithm", "bw"])
     assert r.exit_code == 2 and "more than --memory-mb 1" in r.output
+
+
+class Captured(GrowbwError):
+    """Raised by the stand-in learner: the settings the command line built, no learning."""
+
+
+def settings_from_cli(monkeypatch, *options: str) -> LearnSettings:
+    seen: list[LearnSettings] = []
+
+    def capture(inputs, map_path, out, settings, **kwargs):
+        seen.append(settings)
+        raise Captured("captured")
+
+    monkeypatch.setattr(stages.learn, "learn_inputs", capture)
+    r = CliRunner().invoke(app, ["learn", "r.parquet", "--map", str(MAP), "--out", "o", *options])
+    assert r.exit_code == 2 and r.output.strip() == "captured", r.output
+    return seen[0]
+
+
+def test_learn_defaults_are_the_settings_defaults(monkeypatch):
+    assert settings_from_cli(monkeypatch) == LearnSettings()
+
+
+def test_grow_bw_options_by_name_and_by_the_papers_letter(monkeypatch):
+    named = settings_from_cli(
+        monkeypatch, "--first-range-m", "2", "--top-m", "1", "--grow-by-m", "3", "--grow-mass", "0.1",
+        "--loop-probability", "0.25", "--algorithm", "bw", "--e-step", "window",
+    )
+    assert named.grow == GrowSettings(x=2, y=1, z=3, p=0.1, q=0.25)
+    assert named.algorithm is Algorithm.BW and named.e_step is EStepMode.WINDOW
+    lettered = settings_from_cli(
+        monkeypatch, "--x", "2", "--y", "1", "--z", "3", "--p", "0.1", "--q", "0.25", "--algorithm", "bw", "--e-step", "window"
+    )
+    assert lettered == named
+    help_text = " ".join(CliRunner().invoke(app, ["learn", "--help"]).output.split())
+    for letter in "XYZPQ":
+        assert f"GROW-BW's {letter}:" in help_text
+
+
+@pytest.mark.parametrize(
+    ("command", "message"),
+    [
+        (["learn", "--q", "1.5"], "--loop-probability (Q): 1.5 must be strictly between 0 and 1"),
+        (["learn", "--loop-probability", "0"], "--loop-probability (Q): 0.0 must be strictly between 0 and 1"),
+        (["learn", "--grow-mass", "2"], "--grow-mass (P): 2.0 is not a probability"),
+        (["learn", "--first-range-m", "-1"], "--first-range-m (X): -1 is negative"),
+        (["learn", "--seed", "-1"], "--seed: -1 is negative"),
+        (["learn", "--iterations", "0"], "--iterations: 0 is below 1"),
+        (["learn", "--memory-mb", "0"], "--memory-mb: 0 is below 1"),
+        (["learn", "--min-m", "10", "--max-m", "5"], "--max-m 5 is below --min-m 10"),
+        (["learn", "--e-step", "all"], "growbw learn: Invalid value for '--e-step'"),
+        (["learn", "--corridor-model", "spiral"], "growbw learn: Invalid value for '--corridor-model'"),
+        (["simulate", "--seed", "-1"], "growbw simulate: Invalid value for '--seed'"),
+        (["sample", "--seed", "-1"], "growbw sample: Invalid value for '--seed'"),
+        (["learn", "--no-such-option"], "growbw learn: No such option: --no-such-option"),
+        (["lern"], "growbw: No such command 'lern'."),
+    ],
+)
+def test_every_bad_option_is_one_line_and_exit_2(tmp_path, learned, command, message):
+    name, *options = command
+    if name == "learn":
+        args = [name, str(learned / "reports.parquet"), "--map", str(MAP), "--out", str(tmp_path / "o"), *options]
+    elif name in ("simulate", "sample"):
+        args = [name, "--map", str(MAP), "--truth", str(TRUTH), "--out", str(tmp_path / "x.mcap"), *options]
+    else:
+        args = command
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 2, r.output
+    assert len(r.output.strip().splitlines()) == 1 and message in r.output, r.output
+    assert not (tmp_path / "o").exists()
+
+
+def test_version():
+    r = CliRunner().invoke(app, ["--version"])
+    assert r.exit_code == 0 and r.output == f"growbw {package_version()}\n"
+    assert package_version()[0].isdigit()
+
+
+def test_top_level_help_shows_whole_descriptions():
+    r = CliRunner().invoke(app, ["--help"])
+    assert r.exit_code == 0
+    shown = " ".join(r.output.split("Commands:")[1].split())
+    assert "..." not in shown
+    for command in app.registered_commands:
+        first_sentence = " ".join((command.callback.__doc__ or "").split("\n\n")[0].split())
+        assert first_sentence in shown, first_sentence
