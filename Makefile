@@ -53,17 +53,17 @@ learn: $(STAMP)
 endif
 
 paper: $(STAMP)
-	$(BIN)/python -m stages.paper $(ARGS)
+	$(BIN)/python -m stages.experiments.paper $(ARGS)
 
 matrix: $(STAMP)
-	$(BIN)/python -m stages.matrix $(ARGS)
+	$(BIN)/python -m stages.experiments.matrix $(ARGS)
 
 nightly: $(STAMP)
 	@test -n "$(FLEET)" || { echo "make nightly needs FLEET=dir (and SITE=name)"; exit 2; }
 	$(BIN)/growbw nightly $(FLEET) --site $(or $(SITE),site) $(ARGS)
 
 localization: $(STAMP)
-	$(BIN)/python -m stages.localization $(ARGS)
+	$(BIN)/python -m stages.experiments.localization $(ARGS)
 
 BENCH_STAMP := $(VENV)/.bench-stamp
 $(BENCH_STAMP): $(STAMP)

@@ -1,6 +1,6 @@
 """`make matrix`: every example building x sensor x container, simulated, learned, scored.
 
-    python -m stages.matrix [--seeds 3] [--coverage 1 2] [--buildings ...] [--sensors ...]
+    python -m stages.experiments.matrix [--seeds 3] [--coverage 1 2] [--buildings ...] [--sensors ...]
         [--containers ...] [--jobs 2] [--json FILE]
 
 Each run simulates a log with `growbw simulate`'s stage, learns it with `growbw learn`'s
@@ -10,24 +10,26 @@ recording written in every container gives identical reports and learned tables.
 
 from __future__ import annotations
 
-import argparse
 import json
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Annotated
 
 import pyarrow.parquet as pq
+import typer
 
 from pipeline.learn.grow_bw import LearnSettings
 from pipeline.hashing import digest_strings
 from pipeline.tables import atomic_write_text
+from stages import batchjob
 from stages.evaluate import evaluate_run
 from stages.learn import learn_inputs
 from stages.simulate import simulate_log
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 SUFFIX = {"mcap": ".mcap", "ros1": ".bag", "ros2db3": "", "ros2": ""}
 COMPARED = ("corridors", "corridor_lengths", "sensor_model", "actuator_model")
 
@@ -102,28 +104,33 @@ def format_rows(rows: list[MatrixRow]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=3)
-    parser.add_argument("--coverage", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--buildings", nargs="+", default=["koenig96", "hallway", "hospital"])
-    parser.add_argument("--sensors", nargs="+", default=["laser", "sonar"])
-    parser.add_argument("--containers", nargs="+", default=["mcap", "ros2db3", "ros1"])
-    parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--json", type=Path, help="also write the rows as JSON")
-    args = parser.parse_args(argv)
+app = batchjob.batch_app()
+MULTI = {"--coverage", "--buildings", "--sensors", "--containers"}
+
+
+@app.command()
+def main(
+    seeds: Annotated[int, typer.Option(min=1, help="seeds per building, sensor, container and coverage")] = 3,
+    coverage: Annotated[list[int], typer.Option(min=1, help="traversals of every corridor (several: 1 2)")] = [1, 2],  # noqa: B006
+    buildings: Annotated[list[str], typer.Option(help="example buildings")] = ["koenig96", "hallway", "hospital"],  # noqa: B006
+    sensors: Annotated[list[str], typer.Option(help="laser, sonar")] = ["laser", "sonar"],  # noqa: B006
+    containers: Annotated[list[str], typer.Option(help="mcap, ros2db3, ros1, ros2")] = ["mcap", "ros2db3", "ros1"],  # noqa: B006
+    jobs: Annotated[int, typer.Option(min=1, help="runs at once (processes)")] = 2,
+    json_path: Annotated[Path | None, typer.Option("--json", help="also write the rows as JSON")] = None,
+) -> None:
+    """Every example building x sensor x container, simulated, learned, scored."""
     with tempfile.TemporaryDirectory(prefix="growbw-matrix-") as workdir:
-        jobs = [
+        work = [
             (b, s, c, cov, seed, workdir)
-            for b in args.buildings for s in args.sensors for cov in args.coverage
-            for seed in range(1, args.seeds + 1) for c in args.containers
+            for b in buildings for s in sensors for cov in coverage
+            for seed in range(1, seeds + 1) for c in containers
         ]
-        with ProcessPoolExecutor(args.jobs) as pool:
-            rows = list(pool.map(run_one, jobs))
+        with ProcessPoolExecutor(jobs) as pool:
+            rows = list(pool.map(run_one, work))
     print(format_rows(rows))
-    if args.json:
-        atomic_write_text(args.json, json.dumps([asdict(r) for r in rows], indent=2) + "\n")
+    if json_path:
+        atomic_write_text(json_path, json.dumps([asdict(r) for r in rows], indent=2) + "\n")
 
 
 if __name__ == "__main__":
-    main()
+    batchjob.run(app, "python -m stages.experiments.matrix", MULTI)

@@ -1,6 +1,6 @@
 """`make localization`: how much the learned model helps a robot know where it is.
 
-    python -m stages.localization [--buildings koenig96 hallway hospital] [--json OUT]
+    python -m stages.experiments.localization [--buildings koenig96 hallway hospital] [--json OUT]
 
 Per example building: learn from a simulated log (coverage 2), then localise a held-out
 log (another seed, coverage 1) with four models of the same building:
@@ -19,27 +19,31 @@ and for the decoded (Viterbi) route, against the simulator's true route.
 
 from __future__ import annotations
 
-import argparse
 import json
 import tempfile
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import pyarrow.parquet as pq
+import typer
 
 from pipeline.results.export import load_model_json
 from pipeline.learn.grow_bw import LearnSettings, initial_params
 from pipeline.learn.localize import decoded, filtered, prune_model
 from pipeline.model.params import LengthBounds, ModelParams, factory_actuator_model, factory_sensor_model
-from pipeline.model.pomdp import compile_pomdp
+from pipeline.model.pomdp import Pomdp, compile_pomdp
+from pipeline.model.traces import Trace
 from pipeline.learn.posteriors import PlaceIndex
 from pipeline.tables import atomic_write_text
 from pipeline.model.truth import load_truth
+from stages import batchjob
 from stages.learn import learn_inputs
 from stages.localize import log_traces
 from stages.simulate import route_path_for, simulate_log
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
 def true_places(route_path: Path, t_ns: np.ndarray) -> np.ndarray:
@@ -51,7 +55,8 @@ def true_places(route_path: Path, t_ns: np.ndarray) -> np.ndarray:
     return places[i]
 
 
-def score(pomdp, params, trace, truth_places) -> dict[str, float]:
+def score(pomdp: Pomdp, params: ModelParams, trace: Trace, truth_places: np.ndarray) -> dict[str, float]:
+    """Belief entropy, log-likelihood and how often the online belief and the route are right."""
     index = PlaceIndex(pomdp)
     names = np.array([*index.names, None], dtype=object)
     f = filtered(pomdp, params, trace)
@@ -67,7 +72,7 @@ def score(pomdp, params, trace, truth_places) -> dict[str, float]:
     }
 
 
-def true_lengths_model(pomdp, params, truth):
+def true_lengths_model(pomdp: Pomdp, params: ModelParams, truth: Mapping[str, int]) -> tuple[Pomdp, ModelParams]:
     """The learned model's structure (widened to cover the truth) with true lengths."""
     bounds, lengths = {}, {}
     for g in pomdp.topomap.groups:
@@ -118,20 +123,24 @@ def format_rows(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--buildings", nargs="+", default=["koenig96", "hallway", "hospital"])
-    parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--json", type=Path)
-    args = parser.parse_args(argv)
+app = batchjob.batch_app()
+
+
+@app.command()
+def main(
+    buildings: Annotated[list[str], typer.Option(help="example buildings (several: koenig96 hallway)")] = ["koenig96", "hallway", "hospital"],  # noqa: B006
+    seed: Annotated[int, typer.Option(min=0, help="seed of the training log; the held-out log's is seed + 100")] = 1,
+    json_path: Annotated[Path | None, typer.Option("--json", help="also write the rows as JSON")] = None,
+) -> None:
+    """How much the learned model helps a robot know where it is, on held-out logs."""
     with tempfile.TemporaryDirectory(prefix="growbw-localization-") as tmp:
-        rows = [r for b in args.buildings for r in evaluate_building(b, Path(tmp), args.seed)]
+        rows = [r for b in buildings for r in evaluate_building(b, Path(tmp), seed)]
     print("entropy: mean bits of the online belief; ll/step: log-likelihood per step; online, route:")
     print("share of steps whose most probable place is the true one (filtered belief, Viterbi route)")
     print(format_rows(rows))
-    if args.json:
-        atomic_write_text(args.json, json.dumps(rows, indent=2) + "\n")
+    if json_path:
+        atomic_write_text(json_path, json.dumps(rows, indent=2) + "\n")
 
 
 if __name__ == "__main__":
-    main()
+    batchjob.run(app, "python -m stages.experiments.localization", {"--buildings"})

@@ -15,6 +15,7 @@ import numpy as np
 
 from pipeline.results.evaluate import CorridorScore, Evaluation
 from pipeline.learn.grow_bw import LearnResult, LearnSettings, learn
+from pipeline.settings import Algorithm
 from pipeline.results.learned import most_probable_length
 from pipeline.sim.sampling import sample_traces
 from pipeline.model.topomap import TopoMap
@@ -78,8 +79,8 @@ def paper_experiment(
     coverage: int = 1,
 ) -> list[ExperimentRow]:
     """Run both learners on the same sampled traces for every seed."""
-    grow_settings = replace(settings or LearnSettings(), algorithm="grow-bw")
-    bw_settings = replace(grow_settings, algorithm="bw", max_m=14, min_m=2)
+    grow_settings = replace(settings or LearnSettings(), algorithm=Algorithm.GROW_BW)
+    bw_settings = replace(grow_settings, algorithm=Algorithm.BW, max_m=14, min_m=2)
     rows = []
     for seed in seeds:
         rng = np.random.default_rng(seed)
