@@ -13,7 +13,7 @@ from pipeline.errors import GrowbwError
 from pipeline.settings import Algorithm, EStepMode, GrowSettings, LearnSettings
 from pipeline.tables import table_schema
 from stages.cli import app, package_version
-from tests.helpers import EXAMPLES
+from tests.helpers import EXAMPLES, ROOT
 
 MAP = EXAMPLES / "koenig96" / "map.yaml"
 TRUTH = EXAMPLES / "koenig96" / "truth.csv"
@@ -197,3 +197,16 @@ def test_top_level_help_shows_whole_descriptions():
     for command in app.registered_commands:
         first_sentence = " ".join((command.callback.__doc__ or "").split("\n\n")[0].split())
         assert first_sentence in shown, first_sentence
+
+
+def test_readme_states_evaluates_default_tolerance_where_it_quotes_aces():
+    import inspect
+
+    from stages.cli import evaluate
+
+    default = inspect.signature(evaluate).parameters["tolerance_m"].default
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    aces = readme[readme.index("**The real ACES log**"):]
+    aces = aces[: aces.index("- **")]
+    assert "growbw evaluate --tolerance-m 1" in aces and f"the default tolerance is {default} m" in aces
+    assert f"(tolerance {default} m by default" in readme
