@@ -40,3 +40,27 @@ def test_imported_packages_are_declared():
     declared = {canonicalize_name(r.name) for r in requirements()}
     for name in ("lz4", "numpy", "pyarrow", "duckdb", "rosbags", "mcap", "typer", "numba", "jsonschema"):
         assert name in declared, name
+
+
+def test_make_test_bootstraps_the_venv_from_python3_and_says_so(tmp_path):
+    import shutil
+    import subprocess
+
+    import pytest
+
+    if shutil.which("make") is None:
+        pytest.skip("no make here")
+    venv = tmp_path / "venv"
+    plan = subprocess.run(
+        ["make", "-n", "-s", f"VENV={venv}", "test", "lint"], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout.splitlines()
+    first = next(i for i, line in enumerate(plan) if "pip install" in line)
+    assert plan[0].startswith("python3 -m venv") or "installing growbw" in plan[0]
+    assert any("installing growbw" in line for line in plan[:first])  # a line before the long silence
+    assert "-c requirements.lock" in plan[first] and ".[test,lint]" in plan[first]
+    assert any(line.endswith("pytest -q") or "pytest -q" in line for line in plan)
+    assert [line.split("/")[-1] for line in plan if "lint-imports" in line or "ruff" in line or "mypy" in line][-3:] == [
+        "lint-imports", "ruff check .", "mypy pipeline stages"
+    ]
+    ci = (ROOT / ".ci" / "run").read_text().splitlines()
+    assert "make test" in ci and "make lint" in ci
