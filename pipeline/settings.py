@@ -151,6 +151,7 @@ class LearnSettings:
             set_(self, "e_step", EStepMode.parse(self.e_step, "--e-step"))
         _check(self.min_m >= 1, f"--min-m: {self.min_m} is below 1")
         if self.max_m is not None:
+            _check(self.max_m >= 2, f"--max-m: {self.max_m} is below 2")
             _check(self.max_m >= self.min_m, f"--max-m {self.max_m} is below --min-m {self.min_m}")
         _check(self.iterations >= 1, f"--iterations: {self.iterations} is below 1")
         _check(self.tol >= 0.0, f"--tol: {self.tol} is negative")
