@@ -22,6 +22,7 @@ import pyarrow.parquet as pq
 
 from pipeline.learn.grow_bw import LearnSettings
 from pipeline.hashing import digest_strings
+from pipeline.results.calibration import calibration
 from pipeline.tables import atomic_write_text
 from stages.evaluate import evaluate_run
 from stages.learn import learn_inputs
@@ -48,6 +49,10 @@ class MatrixRow:
     seconds: float
     reports_digest: str
     tables_digest: str
+    probabilities: tuple[float, ...] = ()
+    """Per corridor: the reported probability of its most probable length."""
+    errors_m: tuple[int, ...] = ()
+    """Per corridor: most probable length minus the true one."""
 
 
 def _digest_tables(directory: Path, names: tuple[str, ...]) -> str:
@@ -59,14 +64,14 @@ def _digest_tables(directory: Path, names: tuple[str, ...]) -> str:
     return digest_strings(parts)[:16]
 
 
-def run_one(job: tuple[str, str, str, int, int, str]) -> MatrixRow:
-    building, sensor, container, coverage, seed, workdir = job
+def run_one(job: tuple[str, str, str, int, int, str, bool]) -> MatrixRow:
+    building, sensor, container, coverage, seed, workdir, use_xy = job
     started = time.perf_counter()
     base = EXAMPLES / building
     where = Path(workdir) / f"{building}-{sensor}-{container}-c{coverage}-s{seed}"
     log = where / f"run{SUFFIX[container]}"
     simulate_log(base / "map.yaml", base / "truth.csv", log, seed, coverage, sensor, container)
-    learn_inputs([log], base / "map.yaml", where / "out", LearnSettings(seed=seed))
+    learn_inputs([log], base / "map.yaml", where / "out", LearnSettings(seed=seed, use_xy=use_xy))
     ev = evaluate_run(where / "out", base / "truth.csv")
     usage = pq.read_table(where / "out" / "usage.parquet").to_pylist()[0]
     reports = next((where / "out" / "logs").glob("*/reports.parquet"))
@@ -76,7 +81,27 @@ def run_one(job: tuple[str, str, str, int, int, str]) -> MatrixRow:
         ev.group_mistakes, ev.max_error_m, usage["used_fraction"], runs["states"],
         time.perf_counter() - started,
         _digest_tables(reports.parent, ("reports",)), _digest_tables(where / "out", COMPARED),
+        tuple(s.probability for s in ev.scores), tuple(s.error_m for s in ev.scores),
     )
+
+
+def honesty(rows: list[MatrixRow]) -> str:
+    """Calibration over every corridor of every run (one container per run: the others
+    give identical tables), and the two honesty targets."""
+    first = {}
+    for r in sorted(rows, key=lambda r: r.container):
+        first.setdefault((r.building, r.sensor, r.coverage, r.seed), r)
+    p = [x for r in first.values() for x in r.probabilities]
+    err = [e for r in first.values() for e in r.errors_m]
+    cal = calibration(p, [e == 0 for e in err])
+    sure = [e for x, e in zip(p, err) if x >= 0.9]
+    wrong_but_sure = sum(1 for x, e in zip(p, err) if x >= 0.6 and abs(e) > 1)
+    share = f"{100 * sum(e == 0 for e in sure) / len(sure):.1f} %" if sure else "-"
+    return "\n".join([
+        cal.format(),
+        f"reported p >= 0.9: {len(sure)} corridors, exactly right {share} (target >= 95 %)",
+        f"more than 1 m wrong with p >= 0.6: {wrong_but_sure} (target 0)",
+    ])
 
 
 def format_rows(rows: list[MatrixRow]) -> str:
@@ -111,16 +136,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--containers", nargs="+", default=["mcap", "ros2db3", "ros1"])
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--json", type=Path, help="also write the rows as JSON")
+    parser.add_argument("--no-xy", action="store_true", help="ignore the maps' sketch coordinates")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="growbw-matrix-") as workdir:
         jobs = [
-            (b, s, c, cov, seed, workdir)
+            (b, s, c, cov, seed, workdir, not args.no_xy)
             for b in args.buildings for s in args.sensors for cov in args.coverage
             for seed in range(1, args.seeds + 1) for c in args.containers
         ]
         with ProcessPoolExecutor(args.jobs) as pool:
             rows = list(pool.map(run_one, jobs))
     print(format_rows(rows))
+    print(honesty(rows))
     if args.json:
         atomic_write_text(args.json, json.dumps([asdict(r) for r in rows], indent=2) + "\n")
 
