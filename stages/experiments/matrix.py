@@ -90,7 +90,7 @@ def run_one(job: tuple[str, str, str, int, int, str, bool]) -> MatrixRow:
 def honesty(rows: list[MatrixRow]) -> str:
     """Calibration over every corridor of every run (one container per run: the others
     give identical tables), and the two honesty targets."""
-    first = {}
+    first: dict[tuple[str, str, int, int], MatrixRow] = {}
     for r in sorted(rows, key=lambda r: r.container):
         first.setdefault((r.building, r.sensor, r.coverage, r.seed), r)
     p = [x for r in first.values() for x in r.probabilities]
