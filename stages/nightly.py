@@ -30,13 +30,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import duckdb
-import numpy as np
 import pyarrow as pa
 
 from pipeline.results.catalog import DEFAULT_CATALOG, connect_catalog, register_runs
 from pipeline.errors import GrowbwError, LogError
 from pipeline.results.export import write_model_json
-from pipeline.fleet.learner import FleetState, NightResult, Runner, learn_night, night_estimates, read_state, write_state
+from pipeline.fleet.health import health_rows
+from pipeline.fleet.learner import NightResult, learn_night
+from pipeline.fleet.state import read_state, write_state
+from pipeline.fleet.tasks import Runner
 from pipeline.learn.grow_bw import LearnSettings
 from pipeline.hashing import tree_digest, tree_files, tree_stat
 from pipeline.model.params import ModelParams
@@ -214,50 +216,6 @@ def _traces(rows: Sequence[tuple[str, str]]) -> dict[str, list[Trace]]:
     return out
 
 
-def _distance(a: np.ndarray, b: np.ndarray, weight: np.ndarray) -> float:
-    """How far two models are: per virtual sensor (or action), the total variation distance
-    of their rows, weighted by how often the row was observed; the largest of these, so
-    that one failing sensor is not averaged away by the others. Shapes (k, rows, reports)
-    (a sensor model) or (k, outcomes) (an actuator model)."""
-    tv = 0.5 * np.abs(a - b).sum(axis=-1)
-    if tv.ndim == 1:
-        return float((tv * weight).sum() / max(weight.sum(), 1e-12))
-    per = (tv * weight).sum(axis=-1) / np.maximum(weight.sum(axis=-1), 1e-12)
-    return float(per.max())
-
-
-def _health(
-    site: str, version: int, night: str, result: NightResult, before: FleetState | None
-) -> list[dict]:
-    """How far each robot's models moved tonight, and how far they are from the fleet's.
-
-    Tonight's models come from tonight's counts alone (`night_estimates`). A robot's
-    distance from the fleet is its distance to the nearest other robot (one failing robot
-    then stands out, and does not drag the healthy ones with it, as a fleet mean would);
-    it is flagged when that is more than 0.15 and more than 2.5 times the typical
-    robot's (a failing sonar)."""
-    tonight = night_estimates(result.counts)
-    rows = []
-    for robot, (sensor, actuator) in tonight.items():
-        counts = result.counts[robot]
-        ws, wa = counts.sensor.sum(axis=-1), counts.actuator.sum(axis=-1)
-        others = [v for r, v in tonight.items() if r != robot]
-        old = before.params if before is not None and robot in before.params.sensor else None
-        rows.append({
-            "site": site, "version": version, "night": night, "robot": robot, "steps": int(counts.steps),
-            "sensor_moved": _distance(sensor, old.sensor[robot], ws) if old else 0.0,
-            "actuator_moved": _distance(actuator, old.actuator[robot], wa) if old else 0.0,
-            "sensor_from_fleet": min((_distance(sensor, o[0], ws) for o in others), default=0.0),
-            "actuator_from_fleet": min((_distance(actuator, o[1], wa) for o in others), default=0.0),
-        })
-    spread = [r["sensor_from_fleet"] for r in rows]
-    for k, r in enumerate(rows):
-        others = spread[:k] + spread[k + 1 :]
-        typical = float(np.median(others)) if others else 0.0
-        r["flagged"] = bool(len(rows) > 2 and r["sensor_from_fleet"] > max(0.15, 2.5 * typical))
-    return rows
-
-
 def _version_tables(
     site: str, version: int, night: str, result: NightResult, site_model: ModelParams, health: list[dict],
     settings: LearnSettings,
@@ -306,7 +264,7 @@ def _learn_nights(
         version = last + 1
         progress(f"night {night}: learning version {version} from {len(rows)} log(s) of {len(traces)} robot(s)")
         result = learn_night(topomap, traces, before, settings, runner, progress=progress)
-        health = _health(site, version, night, result, before)
+        health = health_rows(site, version, night, result.counts, before)
         target = workspace / site / "versions" / f"{version:04d}-{night}"
         scratch = temporary_dir_beside(target)
         try:

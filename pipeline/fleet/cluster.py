@@ -1,6 +1,6 @@
 """Scale-out on Dask (`dask.distributed`): a cluster of this machine's cores, or one that
 already runs (`tcp://HOST:8786`). The compiled model goes to every worker once per
-Baum-Welch call; each E-step task is a bundle of a robot's traces (`fleet.bundles`) and
+Baum-Welch call; each E-step task is a bundle of a robot's traces (`pipeline.fleet.tasks.bundles`) and
 returns its pooled counts, which are summed for the M-step. Workers share the file system
 with the driver (as on one machine, or a cluster over NFS): ingest tasks read logs and
 write Parquet where the driver looks.
@@ -12,10 +12,10 @@ import contextlib
 from collections.abc import Iterator
 from dataclasses import replace
 
-from pipeline.learn.baum_welch import SufficientStats
 from pipeline.errors import GrowbwError
+from pipeline.fleet.tasks import Work, bundles, summed_by_robot, trace_stats
+from pipeline.learn.baum_welch import SufficientStats
 from pipeline.learn.estep import EStepPlan, default_workers
-from pipeline.fleet.learner import Work, bundles, summed_by_robot, trace_stats
 from pipeline.model.pomdp import Pomdp
 
 __all__ = ["DaskRunner", "dask_client"]

@@ -3,171 +3,154 @@
 The building is the same for every robot, the robots are not: the distance model (one
 length distribution per equality group) is the site's and shared by all of its robots,
 while each robot has its own sensor and actuator models (their sonars differ). They are
-learned jointly: the E-step runs on every robot's traces with that robot's models, the
-length counts of all robots are pooled, each robot's sensor and actuator counts stay its
-own.
+learned jointly by GROW-BW's own rounds and EM loop (`pipeline.learn.grow_bw.grow_rounds`,
+`pipeline.learn.em.run_em`), with the fleet's model plugged in as `FleetProblem`: the
+E-step runs on every robot's traces with that robot's models, the length counts of all
+robots are pooled, each robot's sensor and actuator counts stay its own. So a night
+learns by the rules `learn` follows: early growth, floors raised, unexplained steps left
+out and counted.
 
 Continual learning (the robot "never stops learning", paper section 1): each night starts
-from the last night's model, whose posterior (prior pseudo-counts plus the last night's
-expected counts) is tonight's Dirichlet prior, so a night costs its new data, not the
-whole history. Robot models forget a little every night (`robot_decay`), so that a robot
-whose sonar fails is not held to its past by months of evidence; the building does not
-change, its counts are kept whole.
+from the last night's model and bounds, whose posterior (prior pseudo-counts plus the last
+night's expected counts) is tonight's Dirichlet prior, so a night costs its new data, not
+the whole history. Robot models forget a little every night (`robot_decay`), so that a
+robot whose sonar fails is not held to its past by months of evidence; the building does
+not change, its counts are kept whole.
 
-The E-step's tasks (one per trace) go to a `Runner`: in this process, or a Dask cluster.
+The E-step's tasks (bundles of a robot's traces) go to a `Runner`: in this process, or a
+Dask cluster (`pipeline.fleet.tasks`, `pipeline.fleet.cluster`).
 """
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, replace
-from pathlib import Path
-from typing import Any, Protocol
+from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.learn.baum_welch import ConvergenceMonitor, SufficientStats, log_prior, m_step, pool_counts
-from pipeline.learn.estep import EStepPlan, e_step, plan_e_step
-from pipeline.learn.grow_bw import (
-    LearnSettings,
-    RoundRecord,
-    grow_bounds,
+from pipeline.fleet.state import FleetParams, FleetPriors, FleetState
+from pipeline.fleet.tasks import LocalRunner, Runner
+from pipeline.learn.baum_welch import (
+    SufficientStats,
+    length_m_step,
+    log_prior,
+    model_m_step,
+)
+from pipeline.learn.estep import EStepPlan
+from pipeline.learn.grow_bw import Grown, LearnSettings, RoundRecord, grow_rounds
+from pipeline.learn.ranges import (
     initial_bounds,
     initial_params,
     make_priors,
-    out_of_rounds,
     regrid_counts,
-    regrid_lengths,
 )
-from pipeline.learn.inference import model_arrays
-from pipeline.model.params import LengthBounds, ModelParams, Priors, factory_actuator_model, factory_sensor_model
-from pipeline.model.pomdp import Pomdp, compile_pomdp
-from pipeline.tables import atomic_write_text
+from pipeline.model.params import (
+    N_ACTIONS,
+    N_CLASSES,
+    N_OUTCOMES,
+    N_REPORTS,
+    N_SENSORS,
+    LengthBounds,
+    ModelParams,
+    Priors,
+    factory_actuator_model,
+    factory_sensor_model,
+)
+from pipeline.model.pomdp import Pomdp
 from pipeline.model.topomap import TopoMap
 from pipeline.model.traces import Trace
 
-__all__ = [
-    "FleetParams",
-    "FleetPriors",
-    "FleetState",
-    "Work",
-    "Runner",
-    "trace_stats",
-    "TASK_STEPS",
-    "bundles",
-    "summed_by_robot",
-    "LocalRunner",
-    "NightResult",
-    "learn_night",
-    "night_estimates",
-    "write_state",
-    "read_state",
-]
+__all__ = ["FleetProblem", "FleetStats", "NightResult", "learn_night", "priors_on"]
 
 
 @dataclass(frozen=True)
-class FleetParams:
-    """The site's length distributions, and every robot's sensor and actuator models."""
+class FleetStats:
+    """An E-step's counts per robot, and all robots' pooled (for the shared lengths and the
+    rounds, which read `lengths`, `log_likelihood`, `steps` and `dropped`)."""
 
-    lengths: Mapping[str, np.ndarray]
-    sensor: Mapping[str, np.ndarray]
-    actuator: Mapping[str, np.ndarray]
+    by_robot: Mapping[str, SufficientStats]
+    pooled: SufficientStats
 
-    def for_robot(self, robot: str) -> ModelParams:
-        return ModelParams(self.lengths, self.sensor[robot], self.actuator[robot])
+    @classmethod
+    def of(cls, pomdp: Pomdp, by_robot: Mapping[str, SufficientStats]) -> FleetStats:
+        pooled = None
+        for stats in by_robot.values():
+            pooled = stats if pooled is None else pooled + stats
+        if pooled is None:  # no robot had a step tonight
+            n = pomdp.n_length_params
+            pooled = SufficientStats(
+                np.zeros(n), np.zeros((N_SENSORS, N_CLASSES, N_REPORTS)), np.zeros((N_ACTIONS, N_OUTCOMES)),
+                onward=np.zeros(n) if pomdp.corridor_model == "linear" else None,
+            )
+        return cls(dict(by_robot), pooled)
 
-    def site_model(self, robots: Sequence[str]) -> ModelParams:
-        """The model for navigation code that knows no robot: the shared lengths, and the
-        robots' sensor and actuator models averaged (each row still sums to one)."""
-        return ModelParams(
-            self.lengths,
-            np.mean([self.sensor[r] for r in robots], axis=0),
-            np.mean([self.actuator[r] for r in robots], axis=0),
-        )
+    @property
+    def lengths(self) -> np.ndarray:
+        return self.pooled.lengths
+
+    @property
+    def log_likelihood(self) -> float:
+        return self.pooled.log_likelihood
+
+    @property
+    def steps(self) -> int:
+        return self.pooled.steps
+
+    @property
+    def dropped(self) -> int:
+        return self.pooled.dropped
 
 
 @dataclass(frozen=True)
-class FleetPriors:
-    """Dirichlet pseudo-counts: the site's per length group, each robot's per model row."""
+class FleetProblem:
+    """The fleet's joint model as hooks of the EM loop: tonight's traces per robot, the
+    priors on this round's bounds, the runner that does the E-step."""
 
-    lengths: Mapping[str, np.ndarray]
-    sensor: Mapping[str, np.ndarray]
-    actuator: Mapping[str, np.ndarray]
+    pomdp: Pomdp
+    traces: Mapping[str, Sequence[Trace]]
+    priors: FleetPriors
+    runner: Runner
+    plan: EStepPlan
 
-    def for_robot(self, robot: str) -> Priors:
-        return Priors(self.lengths, self.sensor[robot], self.actuator[robot])
+    def e_step(self, params: FleetParams) -> FleetStats:
+        work = {robot: (params.for_robot(robot), [t for t in ts if len(t)]) for robot, ts in self.traces.items()}
+        counts = self.runner.counts(self.pomdp, {robot: w for robot, w in work.items() if w[1]}, self.plan)
+        return FleetStats.of(self.pomdp, counts)
 
+    def m_step(self, stats: FleetStats, params: FleetParams) -> FleetParams:
+        """Lengths from every robot's counts pooled (the extended Baum-Welch's M-step of
+        lengths); each robot's models from its own counts (its M-step of models)."""
+        if not stats.by_robot:
+            return params
+        lengths = length_m_step(self.pomdp, stats.pooled, Priors(self.priors.lengths), params.lengths)
+        sensor, actuator = dict(params.sensor), dict(params.actuator)
+        for robot, own in stats.by_robot.items():
+            sensor[robot], actuator[robot] = model_m_step(own, self.priors.for_robot(robot), params.for_robot(robot))
+        return FleetParams(lengths, sensor, actuator)
 
-@dataclass(frozen=True)
-class FleetState:
-    """What a night leaves for the next: bounds, the model, and its posterior counts."""
-
-    bounds: Mapping[str, LengthBounds]
-    params: FleetParams
-    posterior: FleetPriors
-    q: float
-
-
-Work = Mapping[str, tuple[ModelParams, Sequence[Trace]]]
-"""The E-step's work: per robot, its models and its traces."""
-
-
-class Runner(Protocol):
-    """Runs the E-step somewhere: `counts(pomdp, work, plan)` returns, per robot, the
-    pooled expected counts of its traces under its models."""
-
-    def counts(self, pomdp: Pomdp, work: Work, plan: EStepPlan) -> dict[str, SufficientStats]: ...
-
-
-def trace_stats(pomdp: Pomdp, params: ModelParams, traces: Sequence[Trace], plan: EStepPlan) -> SufficientStats:
-    """The expected counts of traces under one robot's models, pooled."""
-    return pool_counts(pomdp, e_step(model_arrays(pomdp, params), traces, plan))
-
-
-TASK_STEPS = 2000
-"""A robot's traces are bundled into E-step tasks of at least this many steps: a task
-costs a few milliseconds however small, and a night's logs may break into many short
-pieces. The bundles do not depend on the number of workers, nor therefore the sums."""
+    def objective(self, stats: FleetStats, params: FleetParams) -> float:
+        """The log-likelihood of every robot's traces, the log-prior of the shared lengths
+        once and of each robot's models."""
+        total = stats.log_likelihood
+        robots = list(stats.by_robot)
+        if robots:
+            total += log_prior(params.for_robot(robots[0]), Priors(self.priors.lengths))
+        for robot in robots:
+            total += log_prior(
+                ModelParams({}, params.sensor[robot], params.actuator[robot]),
+                Priors({}, self.priors.sensor[robot], self.priors.actuator[robot]),
+            )
+        return total
 
 
-def bundles(work: Work, min_steps: int = TASK_STEPS) -> list[tuple[str, ModelParams, list[Trace]]]:
-    """The E-step's tasks: (robot, its models, consecutive traces of at least `min_steps`
-    steps in all, or the rest of its traces)."""
-    out = []
-    for robot, (params, traces) in work.items():
-        bundle: list[Trace] = []
-        steps = 0
-        for trace in traces:
-            bundle.append(trace)
-            steps += len(trace)
-            if steps >= min_steps:
-                out.append((robot, params, bundle))
-                bundle, steps = [], 0
-        if bundle:
-            out.append((robot, params, bundle))
-    return out
-
-
-def summed_by_robot(tasks: Sequence[tuple[str, Any, Any]], stats: Sequence[SufficientStats]) -> dict[str, SufficientStats]:
-    """Each robot's counts: its tasks' summed, in task order (so every runner agrees)."""
-    by_robot: dict[str, SufficientStats] = {}
-    for (robot, *_), s in zip(tasks, stats, strict=True):
-        by_robot[robot] = s if robot not in by_robot else by_robot[robot] + s
-    return by_robot
-
-
-class LocalRunner:
-    """In this process: the tasks over the plan's threads (the kernels release the GIL)."""
-
-    def counts(self, pomdp: Pomdp, work: Work, plan: EStepPlan) -> dict[str, SufficientStats]:
-        tasks = bundles(work)
-        one_thread = replace(plan, workers=1)
-        with ThreadPoolExecutor(max_workers=max(1, plan.workers)) as pool:
-            stats = list(pool.map(lambda task: trace_stats(pomdp, task[1], task[2], one_thread), tasks))
-        return summed_by_robot(tasks, stats)
+def priors_on(
+    priors: FleetPriors, old: Mapping[str, LengthBounds], new: Mapping[str, LengthBounds]
+) -> FleetPriors:
+    """The priors carried from the night's starting bounds onto a round's: each group's
+    pseudo-counts regridded (their total kept), the robots' models as they are."""
+    lengths = {g: regrid_counts(p, old[g], new[g]) if new[g] != old[g] else p for g, p in priors.lengths.items()}
+    return FleetPriors(lengths, priors.sensor, priors.actuator)
 
 
 @dataclass(frozen=True)
@@ -181,41 +164,9 @@ class NightResult:
     pomdp: Pomdp
     seconds: float
     steps: int
-
-
-def _e_step(
-    pomdp: Pomdp, params: FleetParams, traces: Mapping[str, Sequence[Trace]], runner: Runner, plan: EStepPlan
-) -> dict[str, SufficientStats]:
-    work = {robot: (params.for_robot(robot), [t for t in ts if len(t)]) for robot, ts in traces.items()}
-    return runner.counts(pomdp, {robot: w for robot, w in work.items() if w[1]}, plan)
-
-
-def _m_step(
-    pomdp: Pomdp, by_robot: Mapping[str, SufficientStats], priors: FleetPriors, previous: FleetParams
-) -> FleetParams:
-    """Lengths from every robot's counts pooled; each robot's models from its own."""
-    pooled = None
-    for stats in by_robot.values():
-        pooled = stats if pooled is None else pooled + stats
-    sensor, actuator, lengths = dict(previous.sensor), dict(previous.actuator), previous.lengths
-    for robot, stats in by_robot.items():
-        own = replace(stats, lengths=pooled.lengths, onward=pooled.onward)
-        new = m_step(pomdp, own, priors.for_robot(robot), previous.for_robot(robot))
-        sensor[robot], actuator[robot], lengths = new.sensor, new.actuator, new.lengths
-    return FleetParams(lengths, sensor, actuator)
-
-
-def _objective(by_robot: Mapping[str, SufficientStats], params: FleetParams, priors: FleetPriors) -> float:
-    total = sum(s.log_likelihood for s in by_robot.values())
-    robots = list(by_robot)
-    if robots:
-        total += log_prior(params.for_robot(robots[0]), Priors(priors.lengths))
-        for robot in robots:
-            total += log_prior(
-                ModelParams({}, params.sensor[robot], params.actuator[robot]),
-                Priors({}, priors.sensor[robot], priors.actuator[robot]),
-            )
-    return total
+    """Steps counted under the final model (every robot's)."""
+    dropped: int = 0
+    """Steps no state could explain under the final model, left out."""
 
 
 def _with_robots(
@@ -253,41 +204,27 @@ def learn_night(
     started = time.perf_counter()
     state = previous or _first_state(topomap, settings)
     params, priors = _with_robots(state.params, state.posterior, list(traces), settings)
-    bounds = dict(state.bounds)
-    longest = max((len(t) for ts in traces.values() for t in ts), default=0)
-    rounds: list[RoundRecord] = []
-    for round_no in range(1, settings.grow.max_rounds + 1):
-        pomdp = compile_pomdp(topomap, bounds, q=state.q, corridor_model=settings.corridor_model)
-        plan = plan_e_step(
-            pomdp.n_states, pomdp.n_transitions, longest, settings.memory_mb, settings.workers, settings.e_step
-        )
-        monitor = ConvergenceMonitor(settings.tol, settings.iterations)
-        round_started = time.perf_counter()
-        while True:
-            by_robot = _e_step(pomdp, params, traces, runner, plan)
-            monitor.report(_objective(by_robot, params, priors))
-            if monitor.done:
-                break
-            params = _m_step(pomdp, by_robot, priors, params)
-        new_bounds, grown = grow_bounds(topomap, bounds, params.lengths, settings)
-        rounds.append(
-            RoundRecord(
-                round_no, dict(bounds), pomdp.n_states, pomdp.n_transitions, monitor.iterations,
-                sum(s.log_likelihood for s in by_robot.values()), time.perf_counter() - round_started,
-                grown, plan,
-            )
-        )
-        if progress is not None:
-            progress(f"round {round_no}: {pomdp.n_states} states, {monitor.iterations} EM iterations")
-        if not grown or out_of_rounds(round_no, grown, settings):
-            break
-        params = replace(params, lengths={g: regrid_lengths(p, bounds[g], new_bounds[g]) if g in grown else p for g, p in params.lengths.items()})
-        priors = replace(priors, lengths={g: regrid_counts(p, bounds[g], new_bounds[g]) if g in grown else p for g, p in priors.lengths.items()})
-        bounds = new_bounds
-    posterior = _posterior(pomdp, priors, by_robot, robot_decay)
-    result_state = FleetState(bounds, params, posterior, state.q)
-    steps = sum(s.steps for s in by_robot.values())
-    return NightResult(result_state, by_robot, tuple(rounds), pomdp, time.perf_counter() - started, steps)
+
+    def problem_for(pomdp: Pomdp, plan: EStepPlan) -> FleetProblem:
+        return FleetProblem(pomdp, traces, priors_on(priors, state.bounds, pomdp.bounds), runner, plan)
+
+    grown: Grown[FleetParams, FleetStats] = grow_rounds(
+        topomap,
+        state.bounds,
+        params,
+        problem_for,
+        settings,
+        longest=max((len(t) for ts in traces.values() for t in ts), default=0),
+        q=state.q,
+        progress=progress,
+    )
+    stats = grown.fit.stats
+    posterior = _posterior(grown.pomdp, priors_on(priors, state.bounds, grown.bounds), stats.by_robot, robot_decay)
+    result_state = FleetState(dict(grown.bounds), grown.params, posterior, state.q)
+    return NightResult(
+        result_state, stats.by_robot, grown.rounds, grown.pomdp, time.perf_counter() - started,
+        stats.steps, stats.dropped,
+    )
 
 
 def _posterior(
@@ -304,41 +241,3 @@ def _posterior(
         sensor[robot] = robot_decay * (priors.sensor[robot] + stats.sensor)
         actuator[robot] = robot_decay * (priors.actuator[robot] + stats.actuator)
     return FleetPriors(lengths, sensor, actuator)
-
-
-def night_estimates(counts: Mapping[str, SufficientStats], strength: float = 2.0) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Each robot's sensor and actuator models from tonight's counts alone (a light
-    factory prior): what its sensors did tonight, for health checks."""
-    out = {}
-    for robot, stats in counts.items():
-        sensor = stats.sensor + strength * factory_sensor_model()
-        actuator = stats.actuator + strength * factory_actuator_model()
-        out[robot] = (sensor / sensor.sum(axis=-1, keepdims=True), actuator / actuator.sum(axis=-1, keepdims=True))
-    return out
-
-
-def _arrays(d: Mapping[str, np.ndarray]) -> dict[str, Any]:
-    return {k: np.asarray(v, dtype=float).tolist() for k, v in d.items()}
-
-
-def write_state(path: Path, state: FleetState) -> Path:
-    """The state as JSON (small: a site's bounds, distributions and counts)."""
-    doc = {
-        "q": state.q,
-        "bounds": {g: [b.lmin, b.lmax, b.open_ended] for g, b in state.bounds.items()},
-        "params": {k: _arrays(getattr(state.params, k)) for k in ("lengths", "sensor", "actuator")},
-        "posterior": {k: _arrays(getattr(state.posterior, k)) for k in ("lengths", "sensor", "actuator")},
-    }
-    atomic_write_text(path, json.dumps(doc) + "\n")
-    return path
-
-
-def read_state(path: Path) -> FleetState:
-    doc = json.loads(Path(path).read_text())
-    arrays = lambda d: {k: np.asarray(v, dtype=float) for k, v in d.items()}  # noqa: E731
-    return FleetState(
-        bounds={g: LengthBounds(int(a), int(b), bool(o)) for g, (a, b, o) in doc["bounds"].items()},
-        params=FleetParams(**{k: arrays(doc["params"][k]) for k in ("lengths", "sensor", "actuator")}),
-        posterior=FleetPriors(**{k: arrays(doc["posterior"][k]) for k in ("lengths", "sensor", "actuator")}),
-        q=float(doc["q"]),
-    )

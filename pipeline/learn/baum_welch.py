@@ -12,19 +12,19 @@ from the counts). Extended as the paper describes:
   traces give posterior estimates, not raw frequencies (the paper's coin example);
 - a `ConvergenceMonitor` that stops at a tolerance or an iteration cap and warns if the
   objective (log-likelihood plus log-prior) drops, which EM never does.
+
+`BaumWelchProblem` names those steps as the hooks of the one EM loop (`pipeline.learn.em`);
+the fleet's joint model plugs the same pieces (`length_m_step`, `model_m_step`) into it.
 """
 
 from __future__ import annotations
 
-import logging
-import math
-import time
-import warnings
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.learn.em import ConvergenceMonitor, EMFit, run_em
 from pipeline.learn.estep import Counts, EStepPlan, e_step
 from pipeline.learn.inference import model_arrays
 from pipeline.model.params import (
@@ -43,11 +43,12 @@ __all__ = [
     "pool_counts",
     "expected_counts",
     "m_step",
+    "length_m_step",
+    "model_m_step",
     "log_prior",
+    "BaumWelchProblem",
     "baum_welch",
 ]
-
-log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -166,24 +167,40 @@ def _normalise(counts: np.ndarray, fallback: np.ndarray) -> np.ndarray:
     return np.where(empty, fallback, out)
 
 
-def m_step(
-    pomdp: Pomdp, stats: SufficientStats, priors: Priors, previous: ModelParams
-) -> ModelParams:
-    """New parameters: expected counts plus prior pseudo-counts, normalised per tie."""
+def length_m_step(
+    pomdp: Pomdp, stats: SufficientStats, priors: Priors, previous: Mapping[str, np.ndarray]
+) -> dict[str, np.ndarray]:
+    """New length distributions: expected counts plus prior pseudo-counts, per group."""
     lengths = {}
     for group, offset in pomdp.length_offset.items():
         n = pomdp.bounds[group].n_chains
         alpha = priors.length_prior(group, n)
-        before = np.asarray(previous.lengths[group], dtype=float)
+        before = np.asarray(previous[group], dtype=float)
         if stats.onward is not None:  # linear corridors: the hazards' exact MAP
             part = slice(offset, offset + n)
             lengths[group] = _linear_lengths(stats.lengths[part], stats.onward[part], alpha, before)
         else:
             lengths[group] = _normalise(stats.lengths[offset : offset + n] + alpha, before)
+    return lengths
+
+
+def model_m_step(
+    stats: SufficientStats, priors: Priors, previous: ModelParams
+) -> tuple[np.ndarray, np.ndarray]:
+    """New sensor and actuator models: expected counts plus pseudo-counts, per row."""
+    return (
+        _normalise(stats.sensor + priors.sensor, previous.sensor),
+        _normalise(stats.actuator + priors.actuator, previous.actuator),
+    )
+
+
+def m_step(
+    pomdp: Pomdp, stats: SufficientStats, priors: Priors, previous: ModelParams
+) -> ModelParams:
+    """New parameters: expected counts plus prior pseudo-counts, normalised per tie."""
+    sensor, actuator = model_m_step(stats, priors, previous)
     return ModelParams(
-        lengths=lengths,
-        sensor=_normalise(stats.sensor + priors.sensor, previous.sensor),
-        actuator=_normalise(stats.actuator + priors.actuator, previous.actuator),
+        lengths=length_m_step(pomdp, stats, priors, previous.lengths), sensor=sensor, actuator=actuator
     )
 
 
@@ -202,44 +219,6 @@ def log_prior(params: ModelParams, priors: Priors) -> float:
     for group, pmf in params.lengths.items():
         total += term(priors.length_prior(group, len(pmf)), pmf)
     return total
-
-
-@dataclass
-class ConvergenceMonitor:
-    """Decides when EM stops; warns when the objective drops (EM never lowers it).
-
-    tol: converged once an iteration changes the objective by less than this.
-    max_iter: the most EM iterations (M-steps) to run.
-    history: the objective after each E-step, the first under the starting parameters.
-    """
-
-    tol: float = 1e-2
-    max_iter: int = 100
-    history: list[float] = field(default_factory=list)
-
-    def report(self, objective: float) -> None:
-        if self.history and objective < self.history[-1] - max(1e-8, 1e-10 * abs(objective)):
-            drop = self.history[-1] - objective
-            warnings.warn(
-                f"EM objective dropped by {drop:.3g} at iteration {self.iterations} "
-                f"({self.history[-1]:.6g} -> {objective:.6g})",
-                RuntimeWarning,
-                stacklevel=2,
-            )
-        self.history.append(objective)
-
-    @property
-    def iterations(self) -> int:
-        """EM iterations done: M-steps whose result has been evaluated."""
-        return max(0, len(self.history) - 1)
-
-    @property
-    def converged(self) -> bool:
-        return len(self.history) >= 2 and abs(self.history[-1] - self.history[-2]) < self.tol
-
-    @property
-    def done(self) -> bool:
-        return self.converged or self.iterations >= self.max_iter
 
 
 @dataclass(frozen=True)
@@ -287,6 +266,27 @@ def expected_counts(
     return pool_counts(pomdp, counts)
 
 
+@dataclass(frozen=True)
+class BaumWelchProblem:
+    """The extended Baum-Welch as hooks of the EM loop: traces (each starting from belief
+    `initial`, uniform if None) under one set of parameters, Dirichlet `priors`."""
+
+    pomdp: Pomdp
+    traces: Sequence[Trace]
+    priors: Priors
+    initial: np.ndarray | None = None
+    plan: EStepPlan | None = None
+
+    def e_step(self, params: ModelParams) -> SufficientStats:
+        return expected_counts(self.pomdp, params, self.traces, self.initial, self.plan)
+
+    def m_step(self, stats: SufficientStats, params: ModelParams) -> ModelParams:
+        return m_step(self.pomdp, stats, self.priors, params)
+
+    def objective(self, stats: SufficientStats, params: ModelParams) -> float:
+        return stats.log_likelihood + log_prior(params, self.priors)
+
+
 def baum_welch(
     pomdp: Pomdp,
     params: ModelParams,
@@ -299,41 +299,30 @@ def baum_welch(
     stop: Callable[[ModelParams, ModelParams], bool] | None = None,
     plan: EStepPlan | None = None,
 ) -> BaumWelchResult:
-    """Fit `params` to `traces` by extended Baum-Welch, starting from `params`.
+    """Fit `params` to `traces` by extended Baum-Welch, starting from `params` (`run_em`
+    on a `BaumWelchProblem`): `log_likelihood` always belongs to the returned `params`;
+    `max_iter` caps the M-steps."""
+    problem = BaumWelchProblem(pomdp, traces, priors or Priors(), initial, plan)
+    fit = run_em(
+        problem, params, max_iter=max_iter, tol=tol, stop=stop,
+        progress=None if progress is None else (lambda k, stats: progress(k, stats.log_likelihood)),
+    )
+    return _result(fit)
 
-    Each iteration is an M-step followed by the E-step of its result, which gives the new
-    parameters' log-likelihood; so `log_likelihood` always belongs to the returned `params`,
-    at the cost of one E-step more than M-steps. `max_iter` caps the M-steps.
-    """
-    priors = priors or Priors()
-    monitor = ConvergenceMonitor(tol=tol, max_iter=max_iter)
-    started = time.perf_counter()
-    previous, stopped = params, False
-    while True:
-        stats = expected_counts(pomdp, params, traces, initial, plan)
-        objective = stats.log_likelihood + log_prior(params, priors)
-        monitor.report(objective)
-        if progress is not None:
-            progress(monitor.iterations, stats.log_likelihood)
-        if monitor.done:
-            break
-        if stop is not None and monitor.iterations and stop(previous, params):
-            stopped = True
-            break
-        previous, params = params, m_step(pomdp, stats, priors, params)
-    if not math.isfinite(objective):
-        log.warning("Baum-Welch objective is not finite: %s", objective)
+
+def _result(fit: EMFit[ModelParams, SufficientStats]) -> BaumWelchResult:
+    """The record of a fit of the extended Baum-Welch."""
     return BaumWelchResult(
-        params=params,
-        log_likelihood=stats.log_likelihood,
-        objective=objective,
-        iterations=monitor.iterations,
-        converged=monitor.converged,
-        history=tuple(monitor.history),
-        seconds=time.perf_counter() - started,
-        steps=stats.steps,
-        dropped=stats.dropped,
-        previous=previous,
-        stopped=stopped,
-        counts=stats,
+        params=fit.params,
+        log_likelihood=fit.stats.log_likelihood,
+        objective=fit.objective,
+        iterations=fit.iterations,
+        converged=fit.converged,
+        history=tuple(fit.monitor.history),
+        seconds=fit.seconds,
+        steps=fit.stats.steps,
+        dropped=fit.stats.dropped,
+        previous=fit.previous,
+        stopped=fit.stopped,
+        counts=fit.stats,
     )

@@ -19,40 +19,51 @@ warm from the last one: sensor and actuator models as learned, and the length
 probabilities mapped onto the grown range (`regrid_lengths`). Small P and larger X, Y
 and Z make it less myopic (section 5).
 
-`learn` runs either GROW-BW or the extended Baum-Welch alone on fixed bounds [2, 14].
+`grow_rounds` is these rounds for any learning problem whose EM is given as hooks
+(`pipeline.learn.em`): `learn` runs it on one set of traces (GROW-BW, or with `growing`
+off the extended Baum-Welch alone on fixed bounds [2, 14]); the fleet runs it on every
+robot's traces with the site's lengths shared (`pipeline.fleet.learner`). The ranges
+themselves (start, growth, floors, regridding) are in `pipeline.learn.ranges`.
 """
 
 from __future__ import annotations
 
-import math
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Generic, Protocol, TypeVar
 
 import numpy as np
 
-from pipeline.learn.baum_welch import BaumWelchResult, baum_welch
+from pipeline.learn.baum_welch import BaumWelchProblem, SufficientStats
+from pipeline.learn.em import EMFit, EMProblem, run_em
 from pipeline.learn.estep import EStepPlan, plan_e_step
-from pipeline.model.params import (
-    LengthBounds,
-    ModelParams,
-    Priors,
-    factory_actuator_model,
-    factory_sensor_model,
-    sketch_lengths,
-    uniform_lengths,
+from pipeline.learn.ranges import (
+    fixed_bounds,
+    grow_bounds,
+    initial_bounds,
+    initial_params,
+    length_guess,
+    make_priors,
+    raise_floors,
+    regrid_counts,
+    regrid_lengths,
+    top_mass,
 )
+from pipeline.model.params import LengthBounds, ModelParams
 from pipeline.model.pomdp import Pomdp, compile_pomdp
-from pipeline.settings import GrowSettings, LearnSettings
-from pipeline.model.topomap import LengthGroup, TopoMap
+from pipeline.model.topomap import TopoMap
 from pipeline.model.traces import Trace
+from pipeline.settings import GrowSettings, LearnSettings
 
 __all__ = [
     "GrowSettings",
     "LearnSettings",
     "RoundRecord",
     "LearnResult",
+    "Grown",
+    "grow_rounds",
     "initial_bounds",
     "fixed_bounds",
     "grow_bounds",
@@ -81,6 +92,10 @@ class RoundRecord:
     seconds: float
     grown: tuple[str, ...]
     plan: EStepPlan = EStepPlan()
+    dropped: int = 0
+    """Steps no state could explain under the round's final parameters, left out."""
+    raised: tuple[str, ...] = ()
+    """Groups whose floor rose after the round."""
 
 
 @dataclass(frozen=True)
@@ -106,146 +121,6 @@ class LearnResult:
         return self.rounds[-1].log_likelihood
 
 
-def _lmin(group: LengthGroup, settings: LearnSettings) -> int:
-    return group.min_m if group.min_m is not None else min(settings.min_m, _cap(group, settings))
-
-
-def _cap(group: LengthGroup, settings: LearnSettings) -> int:
-    return group.max_m if group.max_m is not None else max(settings.cap_m, 2)
-
-
-def _bounds(lmin: int, lmax: int, group: LengthGroup) -> LengthBounds:
-    """Bounds [lmin, lmax]; open-ended unless lmax is the map's hard bound."""
-    hard = group.max_m is not None and lmax >= group.max_m
-    lmax = max(lmax, lmin + 1) if not hard else lmax
-    return LengthBounds(lmin, lmax, open_ended=not hard)
-
-
-def fixed_bounds(topomap: TopoMap, settings: LearnSettings) -> dict[str, LengthBounds]:
-    """Plain Baum-Welch's bounds: [min_m, max_m] for every group the map leaves open."""
-    return {g.name: _bounds(_lmin(g, settings), _cap(g, settings), g) for g in topomap.groups}
-
-
-def length_guess(group: LengthGroup, settings: LearnSettings) -> tuple[float, float] | None:
-    """The map's guess of a group's length and its relative spread: a person's sketch_m
-    (spread 20 %), else the length the sketch coordinates draw (25 %: they are rough)."""
-    if group.sketch_m is not None:
-        return group.sketch_m, 0.2
-    if settings.use_xy and group.xy_m is not None:
-        return group.xy_m, 0.25
-    return None
-
-
-def initial_bounds(topomap: TopoMap, settings: LearnSettings) -> dict[str, LengthBounds]:
-    """GROW-BW's start: lmax = lmin + X + 1, stretched to cover a guessed length."""
-    out = {}
-    for g in topomap.groups:
-        lmin, cap = _lmin(g, settings), _cap(g, settings)
-        lmax = lmin + settings.grow.x + 1
-        guess = length_guess(g, settings)
-        if guess is not None:
-            lmax = max(lmax, int(math.ceil(guess[0])) + 2)
-        out[g.name] = _bounds(lmin, min(lmax, cap), g)
-    return out
-
-
-def top_mass(pmf: np.ndarray, bounds: LengthBounds, y: int) -> float:
-    """Pr(l >= lmax - Y): the mass at the top of the range, the open-ended chain included."""
-    return float(np.asarray(pmf)[bounds.lengths >= bounds.lmax - y].sum())
-
-
-def grow_bounds(
-    topomap: TopoMap,
-    bounds: Mapping[str, LengthBounds],
-    lengths: Mapping[str, np.ndarray],
-    settings: LearnSettings,
-    rising_from: Mapping[str, np.ndarray] | None = None,
-) -> tuple[dict[str, LengthBounds], tuple[str, ...]]:
-    """Step 3: grow every group whose top mass Pr(l >= lmax - Y) exceeds P.
-
-    With `rising_from` (the lengths one EM iteration earlier), a group grows only if its
-    top mass is also not falling: the test that lets a Baum-Welch call stop early.
-    """
-    grow = settings.grow
-    out, grown = dict(bounds), []
-    for g in topomap.groups:
-        b = bounds[g.name]
-        cap = _cap(g, settings)
-        if not b.open_ended or b.lmax >= cap:
-            continue
-        top = top_mass(lengths[g.name], b, grow.y)
-        if top <= grow.p:
-            continue
-        if rising_from is not None and top < top_mass(rising_from[g.name], b, grow.y):
-            continue
-        out[g.name] = _bounds(b.lmin, min(b.lmax + grow.z + 1, cap), g)
-        grown.append(g.name)
-    return out, tuple(grown)
-
-
-def raise_floors(
-    topomap: TopoMap,
-    bounds: Mapping[str, LengthBounds],
-    counts: Mapping[str, np.ndarray],
-    settings: LearnSettings,
-) -> tuple[dict[str, LengthBounds], tuple[str, ...]]:
-    """The other side of growing: raise lmin(g) above the lowest lengths when the traces
-    (the expected counts of the last E-step, not the prior's pseudo-counts) give all of
-    them together less than `prune_mass` of the group's traversals, so the model's size
-    follows the remaining uncertainty, not the length. A floor stays below the most
-    counted length."""
-    out, raised = dict(bounds), []
-    if settings.prune_mass <= 0:
-        return out, ()
-    for g in topomap.groups:
-        b = bounds[g.name]
-        n = np.asarray(counts[g.name], dtype=float)
-        if n.sum() <= 0:
-            continue
-        below = (np.cumsum(n) - n) / n.sum()  # share of the lengths below each length
-        k = int(np.flatnonzero(below <= settings.prune_mass)[-1])
-        k = min(k, int(np.argmax(n)) - 1, b.n_chains - 2)
-        if k > 0:
-            out[g.name] = LengthBounds(b.lmin + k, b.lmax, b.open_ended)
-            raised.append(g.name)
-    return out, tuple(raised)
-
-
-def regrid_lengths(
-    pmf: np.ndarray, old: LengthBounds, new: LengthBounds, smooth: float = 0.01
-) -> np.ndarray:
-    """Map a length distribution onto new bounds, for a warm start.
-
-    Lengths in both ranges keep their probability. The mass of an open-ended chain that now
-    stands below lmax is spread evenly over the lengths it grew into: the old geometric
-    tail was a device of Q, not a belief, and Baum-Welch cannot revive a probability that
-    is (nearly) zero. A little uniform mass keeps every new length reachable.
-    """
-    pmf = np.asarray(pmf, dtype=float)
-    out = np.zeros(new.n_chains)
-    for k, length in enumerate(old.lengths):
-        if old.open_ended and length == old.lmax and new.lmax > old.lmax:
-            span = (new.lengths >= length)
-            out[span] += pmf[k] / span.sum()
-        elif new.lmin <= length <= new.lmax:
-            out[length - new.lmin] += pmf[k]
-        elif length > new.lmax:
-            out[-1] += pmf[k]
-        else:
-            out[0] += pmf[k]
-    out = out / out.sum() if out.sum() > 0 else uniform_lengths(new)
-    return (1.0 - smooth) * out + smooth * uniform_lengths(new)
-
-
-def regrid_counts(counts: np.ndarray, old: LengthBounds, new: LengthBounds) -> np.ndarray:
-    """Counts of lengths carried onto new bounds, their total kept (the open chain's
-    spread over its growth)."""
-    total = float(np.sum(counts))
-    if total <= 0:
-        return np.zeros(new.n_chains)
-    return total * regrid_lengths(np.asarray(counts) / total, old, new, smooth=0.0)
-
-
 def out_of_rounds(round_no: int, grown: Sequence[str], settings: LearnSettings) -> bool:
     """True, with a warning, when the last allowed round still wants to grow: the model
     then stays as fitted, on the bounds it was fitted on."""
@@ -259,52 +134,154 @@ def out_of_rounds(round_no: int, grown: Sequence[str], settings: LearnSettings) 
     return True
 
 
-def _base_lengths(group: LengthGroup, bounds: LengthBounds, settings: LearnSettings) -> np.ndarray:
-    guess = length_guess(group, settings)
-    if guess is not None:
-        return sketch_lengths(bounds, *guess)
-    return uniform_lengths(bounds)
-
-
-def initial_params(
-    topomap: TopoMap, bounds: Mapping[str, LengthBounds], settings: LearnSettings | None = None
-) -> ModelParams:
-    """Factory sensor and actuator models; uniform (or guessed) lengths."""
-    settings = settings or LearnSettings()
-    return ModelParams(
-        lengths={g.name: _base_lengths(g, bounds[g.name], settings) for g in topomap.groups},
-        sensor=factory_sensor_model(),
-        actuator=factory_actuator_model(),
-    )
-
-
-def make_priors(
-    topomap: TopoMap, bounds: Mapping[str, LengthBounds], settings: LearnSettings
-) -> Priors:
-    """Dirichlet pseudo-counts centred on the factory models and the map's sketches."""
-    return Priors(
-        lengths={
-            g.name: settings.length_prior * _base_lengths(g, bounds[g.name], settings)
-            for g in topomap.groups
-        },
-        sensor=settings.sensor_prior * factory_sensor_model(),
-        actuator=settings.actuator_prior * factory_actuator_model(),
-    )
-
-
 ProgressFn = Callable[[str], None]
+
+
+class LengthParams(Protocol):
+    """Parameters with a length distribution per group (a dataclass: the rounds replace
+    `lengths` when the ranges change)."""
+
+    @property
+    def lengths(self) -> Mapping[str, np.ndarray]: ...
+
+
+class LengthStats(Protocol):
+    """E-step counts with the length counts pooled, flat in `Pomdp.length_offset` order."""
+
+    @property
+    def lengths(self) -> np.ndarray: ...
+
+    @property
+    def log_likelihood(self) -> float: ...
+
+    @property
+    def steps(self) -> int: ...
+
+    @property
+    def dropped(self) -> int: ...
+
+
+P = TypeVar("P", bound=LengthParams)
+S = TypeVar("S", bound=LengthStats)
+
+ProblemFor = Callable[[Pomdp, EStepPlan], EMProblem[P, S]]
+"""The EM problem of one round: its model compiled on the round's bounds (`pomdp.bounds`),
+its priors on those bounds, its E-step on the plan."""
+
+
+@dataclass(frozen=True)
+class Grown(Generic[P, S]):
+    """Where GROW-BW's rounds ended: the last round's model and fit, and every round's record."""
+
+    pomdp: Pomdp
+    fit: EMFit[P, S]
+    rounds: tuple[RoundRecord, ...]
+
+    @property
+    def params(self) -> P:
+        return self.fit.params
+
+    @property
+    def bounds(self) -> Mapping[str, LengthBounds]:
+        return self.pomdp.bounds
 
 
 def _growth_is_due(
     topomap: TopoMap, bounds: Mapping[str, LengthBounds], settings: LearnSettings
-) -> Callable[[ModelParams, ModelParams], bool]:
+) -> Callable[[LengthParams, LengthParams], bool]:
     """Stop a Baum-Welch call once some group's top mass exceeds P and is still rising:
     the call would end in growth, and EM in a model known to be too small is wasted."""
 
-    def due(previous: ModelParams, current: ModelParams) -> bool:
+    def due(previous: LengthParams, current: LengthParams) -> bool:
         return bool(grow_bounds(topomap, bounds, current.lengths, settings, previous.lengths)[1])
 
     return due
+
+
+def grow_rounds(
+    topomap: TopoMap,
+    bounds: Mapping[str, LengthBounds],
+    params: P,
+    problem_for: ProblemFor[P, S],
+    settings: LearnSettings,
+    longest: int,
+    q: float | None = None,
+    growing: bool = True,
+    progress: ProgressFn | None = None,
+) -> Grown[P, S]:
+    """GROW-BW's rounds from `bounds` and `params`: compile, fit by EM (`run_em` on the
+    round's problem), grow the ranges whose top mass exceeds P and raise the floors below
+    what the counts leave, carry the lengths onto the new ranges, until no group grows.
+
+    `longest` (steps of the longest trace) and the settings' budget plan the E-step; `q`
+    (default `settings.grow.q`) is the open-ended chain's self-transition. With `growing`
+    off it is one Baum-Welch call on `bounds`. Early growth (`settings.early_growth`)
+    ends a call as soon as its growth is certain.
+    """
+    q = settings.grow.q if q is None else q
+    rounds: list[RoundRecord] = []
+    for round_no in range(1, settings.grow.max_rounds + 1):
+        pomdp = compile_pomdp(topomap, bounds, q=q, corridor_model=settings.corridor_model)
+        plan = plan_e_step(
+            pomdp.n_states, pomdp.n_transitions, longest, settings.memory_mb, settings.workers, settings.e_step
+        )
+        fit = run_em(
+            problem_for(pomdp, plan),
+            params,
+            max_iter=settings.iterations,
+            tol=settings.tol,
+            stop=_growth_is_due(topomap, bounds, settings) if growing and settings.early_growth else None,
+        )
+        params = fit.params
+        new_bounds, grown = (
+            grow_bounds(
+                topomap, bounds, params.lengths, settings,
+                rising_from=fit.previous.lengths if fit.stopped else None,
+            )
+            if growing
+            else (dict(bounds), ())
+        )
+        last = not grown or out_of_rounds(round_no, grown, settings)
+        floors, raised = new_bounds, ()
+        if not last:
+            counted = pomdp.unflatten_lengths(fit.stats.lengths)
+            floors, raised = raise_floors(
+                topomap, new_bounds,
+                {g: regrid_counts(n, bounds[g], new_bounds[g]) for g, n in counted.items()}, settings,
+            )
+        rounds.append(
+            RoundRecord(
+                round=round_no,
+                bounds=dict(bounds),
+                states=pomdp.n_states,
+                transitions=pomdp.n_transitions,
+                iterations=fit.iterations,
+                log_likelihood=fit.stats.log_likelihood,
+                seconds=fit.seconds,
+                grown=grown,
+                plan=plan,
+                dropped=fit.stats.dropped,
+                raised=raised,
+            )
+        )
+        if progress is not None:
+            progress(
+                f"round {round_no}: {pomdp.n_states} states, {fit.iterations} EM iterations, "
+                f"log-likelihood {fit.stats.log_likelihood:.2f}"
+                + (f", {fit.stats.dropped} unexplained step(s) left out" if fit.stats.dropped else "")
+                + (f", growing {len(grown)} group(s)" if grown else "")
+            )
+        if last:
+            break
+        params = replace(  # type: ignore[type-var]
+            params,
+            lengths={
+                g: regrid_lengths(pmf, bounds[g], floors[g]) if g in grown or g in raised else pmf
+                for g, pmf in params.lengths.items()
+            },
+        )
+        bounds = floors
+    return Grown(pomdp, fit, tuple(rounds))
 
 
 def learn(
@@ -321,76 +298,24 @@ def learn(
     started = time.perf_counter()
     growing = settings.algorithm == "grow-bw"
     bounds = initial_bounds(topomap, settings) if growing else fixed_bounds(topomap, settings)
-    params = initial_params(topomap, bounds, settings)
-    rounds: list[RoundRecord] = []
-    for round_no in range(1, settings.grow.max_rounds + 1):
-        pomdp = compile_pomdp(topomap, bounds, q=settings.grow.q, corridor_model=settings.corridor_model)
-        plan = plan_e_step(
-            pomdp.n_states,
-            pomdp.n_transitions,
-            max((len(t) for t in traces), default=0),
-            settings.memory_mb,
-            settings.workers,
-            settings.e_step,
-        )
-        fit: BaumWelchResult = baum_welch(
-            pomdp,
-            params,
-            traces,
-            priors=make_priors(topomap, bounds, settings),
-            max_iter=settings.iterations,
-            tol=settings.tol,
-            stop=_growth_is_due(topomap, bounds, settings) if growing and settings.early_growth else None,
-            plan=plan,
-        )
-        params = fit.params
-        new_bounds, grown = (
-            grow_bounds(
-                topomap,
-                bounds,
-                params.lengths,
-                settings,
-                rising_from=fit.previous.lengths if fit.stopped else None,
-            )
-            if growing
-            else (bounds, ())
-        )
-        rounds.append(
-            RoundRecord(
-                round=round_no,
-                bounds=dict(bounds),
-                states=pomdp.n_states,
-                transitions=pomdp.n_transitions,
-                iterations=fit.iterations,
-                log_likelihood=fit.log_likelihood,
-                seconds=fit.seconds,
-                grown=grown,
-                plan=plan,
-            )
-        )
-        if progress is not None:
-            progress(
-                f"round {round_no}: {pomdp.n_states} states, {fit.iterations} EM iterations, "
-                f"log-likelihood {fit.log_likelihood:.2f}"
-                + (f", growing {len(grown)} group(s)" if grown else "")
-            )
-        if not grown or out_of_rounds(round_no, grown, settings):
-            break
-        counted = pomdp.unflatten_lengths(fit.counts.lengths)
-        floors, raised = raise_floors(
-            topomap, new_bounds, {g: regrid_counts(n, bounds[g], new_bounds[g]) for g, n in counted.items()}, settings
-        )
-        params = params.with_lengths(
-            {
-                g: regrid_lengths(pmf, bounds[g], floors[g]) if g in grown or g in raised else pmf
-                for g, pmf in params.lengths.items()
-            }
-        )
-        bounds = floors
+
+    def problem_for(pomdp: Pomdp, plan: EStepPlan) -> BaumWelchProblem:
+        return BaumWelchProblem(pomdp, traces, make_priors(topomap, pomdp.bounds, settings), plan=plan)
+
+    grown: Grown[ModelParams, SufficientStats] = grow_rounds(
+        topomap,
+        bounds,
+        initial_params(topomap, bounds, settings),
+        problem_for,
+        settings,
+        longest=max((len(t) for t in traces), default=0),
+        growing=growing,
+        progress=progress,
+    )
     return LearnResult(
-        pomdp=pomdp,
-        params=params,
-        rounds=tuple(rounds),
+        pomdp=grown.pomdp,
+        params=grown.params,
+        rounds=grown.rounds,
         settings=settings,
         seconds=time.perf_counter() - started,
         steps=sum(len(t) for t in traces),

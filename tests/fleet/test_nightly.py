@@ -16,7 +16,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from pipeline.fleet.learner import bundles
+from pipeline.fleet.tasks import bundles
 from pipeline.model.traces import Trace
 from stages.simulate import simulate_log
 from tests.helpers import EXAMPLES
