@@ -16,7 +16,7 @@ Three ways to run it (`plan_e_step` chooses from a memory budget, see there why)
   log-likelihood is summed from windows that each start unsure where the robot is.
 
 A step that no state can explain is left out: the trace is learned from up to it and,
-with the pose unknown again, after it. Traces (and windows) are independent tasks; the
+with the pose unknown again, after it (the one rule, `pipeline.learn.inference.resume_after`). Traces (and windows) are independent tasks; the
 compiled kernels release the GIL, so a thread pool keeps every core busy.
 """
 
@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.errors import ModelError
-from pipeline.learn.inference import ModelArrays, observation_table
+from pipeline.learn.inference import ModelArrays, observation_table, resume_after, start_belief
 from pipeline.learn.kernels import backward_pass, forward_pass
 from pipeline.model.params import N_CLASSES, N_REPORTS, N_SENSORS
 from pipeline.model.traces import Trace
@@ -164,10 +164,6 @@ class Counts:
         self.dropped += other.dropped
 
 
-def _uniform(n_states: int) -> np.ndarray:
-    return np.full(n_states, 1.0 / n_states)
-
-
 def _span(
     arrays: ModelArrays,
     trace: Trace,
@@ -206,7 +202,7 @@ def _span(
 
 
 def _memory(arrays: ModelArrays, trace: Trace, initial: np.ndarray | None, out: Counts) -> None:
-    start, before = 0, initial if initial is not None else _uniform(arrays.n_states)
+    start, before = 0, start_belief(initial, arrays.n_states)
     while start < len(trace):
         failed = _span(arrays, trace, start, len(trace), before, start, len(trace), out)
         if failed < 0:
@@ -214,7 +210,7 @@ def _memory(arrays: ModelArrays, trace: Trace, initial: np.ndarray | None, out: 
         if failed > start:
             _span(arrays, trace, start, failed, before, start, failed, out)
         out.dropped += 1
-        start, before = failed + 1, _uniform(arrays.n_states)
+        start, before = resume_after(failed, arrays.n_states)
 
 
 OnBlock = Callable[[int, np.ndarray], None]
@@ -228,13 +224,13 @@ def _checkpoint(
     out: Counts,
     on_block: OnBlock | None = None,
 ) -> None:
-    start, before = 0, initial if initial is not None else _uniform(arrays.n_states)
+    start, before = 0, start_belief(initial, arrays.n_states)
     while start < len(trace):
         stop = _checkpointed(arrays, trace, start, before, block, out, on_block)
         if stop >= len(trace):
             return
         out.dropped += 1
-        start, before = stop + 1, _uniform(arrays.n_states)
+        start, before = resume_after(stop, arrays.n_states)
 
 
 def smooth_blocks(
@@ -328,19 +324,20 @@ def _window(
     on each side; the context begins unsure of the pose (unless it is the trace's start)."""
     a, z = core
     start = max(0, a - overlap)
+    before = start_belief(initial if start == 0 else None, arrays.n_states)
     while a < z:
-        before = initial if (start == 0 and initial is not None) else _uniform(arrays.n_states)
         stop = min(len(trace), z + overlap)
         failed = _span(arrays, trace, start, stop, before, a, z, out)
         if failed < 0:
             return
         if failed < a:  # the context before the core is inconsistent: begin after it
-            start = failed + 1
+            start, before = resume_after(failed, arrays.n_states)
         elif failed < z:  # inside the core: count up to it, go on after it
             if failed > a:
                 _span(arrays, trace, start, failed, before, a, failed, out)
             out.dropped += 1
-            a = start = failed + 1
+            start, before = resume_after(failed, arrays.n_states)
+            a = start
         else:  # in the context after the core: count the core without it
             _span(arrays, trace, start, failed, before, a, z, out)
             return

@@ -3,6 +3,11 @@
 The model is a POMDP with a fixed action sequence, i.e. an HMM whose transition matrix at
 step t is T[action_t]. The trace starts with a belief `initial` (uniform: the start pose is
 unknown); step t applies action_t, then weighs by the likelihood of step t's reports.
+
+A step that no state can explain (the robot did what the map does not allow, e.g. drove
+into a room) has one rule everywhere, `resume_after`: it is left out, and the trace goes on
+from the next step with the pose unknown again. Learning (`pipeline.learn.estep`),
+filtering, decoding and the step-by-step tracker (`pipeline.learn.localize`) all follow it.
 """
 
 from __future__ import annotations
@@ -21,6 +26,10 @@ from pipeline.model.traces import NO_READING, Trace
 __all__ = [
     "Posterior",
     "ModelArrays",
+    "Resume",
+    "uniform_belief",
+    "start_belief",
+    "resume_after",
     "model_arrays",
     "observation_table",
     "forward_filter",
@@ -56,6 +65,29 @@ class Posterior(NamedTuple):
     filtered: np.ndarray
     smoothed: np.ndarray
     scale: np.ndarray
+
+
+def uniform_belief(n_states: int) -> np.ndarray:
+    """The belief of a robot that does not know where it is: every state alike, shape (S,)."""
+    return np.full(n_states, 1.0 / n_states)
+
+
+def start_belief(initial: np.ndarray | None, n_states: int) -> np.ndarray:
+    """The belief a trace starts from: `initial`, or uniform when None (pose unknown)."""
+    return uniform_belief(n_states) if initial is None else np.ascontiguousarray(initial, dtype=float)
+
+
+class Resume(NamedTuple):
+    """Where a trace goes on after a step no state explains, and from which belief."""
+
+    step: int
+    belief: np.ndarray
+
+
+def resume_after(failed: int, n_states: int) -> Resume:
+    """The rule for a step no state can explain, `failed` (absolute): it is left out, and
+    the trace goes on from the next step, unsure of the pose (a uniform belief)."""
+    return Resume(failed + 1, uniform_belief(n_states))
 
 
 def combo_classes() -> np.ndarray:
@@ -95,11 +127,7 @@ def observation_table(sensor: np.ndarray, classes: np.ndarray, reports: np.ndarr
 def _run_forward(
     arrays: ModelArrays, trace: Trace, initial: np.ndarray | None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    start = (
-        np.full(arrays.n_states, 1.0 / arrays.n_states)
-        if initial is None
-        else np.ascontiguousarray(initial, dtype=float)
-    )
+    start = start_belief(initial, arrays.n_states)
     combo_lik = observation_table(arrays.sensor, arrays.combo_classes, trace.reports)
     alpha = np.empty((len(trace), arrays.n_states))
     scale = np.empty(len(trace))
@@ -177,9 +205,8 @@ def forward_blocks(
     that no state explains the pose is unknown again. Yields (t, alpha, scale, broken): the
     filtered beliefs and scales of the explained steps from t on (perhaps none), and whether
     the step after them is unexplained. The arrays are reused: read them before the next."""
-    uniform = np.full(arrays.n_states, 1.0 / arrays.n_states)
     alpha, scale = np.empty((block, arrays.n_states)), np.empty(block)
-    belief, t = uniform, 0
+    belief, t = uniform_belief(arrays.n_states), 0
     while t < len(trace):
         b = min(block, len(trace) - t)
         lik = observation_table(arrays.sensor, arrays.combo_classes, trace.reports[t : t + b])
@@ -193,8 +220,7 @@ def forward_blocks(
             belief = alpha[b - 1].copy()
             t += b
         else:
-            belief = uniform
-            t += failed + 1
+            t, belief = resume_after(t + failed, arrays.n_states)
 
 
 def unexplained_steps(arrays: ModelArrays, trace: Trace, block: int = 1024) -> tuple[int, int]:

@@ -10,7 +10,7 @@
   probability, as section 6 suggests (smaller, for navigation).
 
 Steps no state can explain end a stretch: filtering and decoding start again after them,
-unsure of the pose.
+unsure of the pose (the one rule, `pipeline.learn.inference.resume_after`).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.learn.inference import forward_blocks, model_arrays, observation_table
+from pipeline.learn.inference import forward_blocks, model_arrays, observation_table, resume_after, start_belief
 from pipeline.learn.kernels import forward_pass, viterbi_pass
 from pipeline.model.params import LengthBounds, ModelParams
 from pipeline.model.pomdp import Pomdp, compile_pomdp
@@ -59,8 +59,10 @@ class BeliefTracker:
         self.pomdp = pomdp
         self.arrays = model_arrays(pomdp, params)
         self.index = PlaceIndex(pomdp)
-        self.initial = np.full(pomdp.n_states, 1.0 / pomdp.n_states) if initial is None else np.asarray(initial, float)
+        self.initial = start_belief(initial, pomdp.n_states)
         self.belief = self.initial.copy()
+        self.steps = 0
+        """Steps tracked so far."""
 
     def update(self, action: int, reports: np.ndarray) -> StepBelief:
         """Apply one action and its reports (shape (3,), -1 for no reading)."""
@@ -71,8 +73,9 @@ class BeliefTracker:
             a.row_ptr, a.dst, a.values, a.n_states, np.array([action], dtype=np.int8),
             lik, a.combo, self.belief, out, scale,
         )
+        self.steps += 1
         if failed >= 0:  # nothing explains it: start again, unsure
-            self.belief = np.full(a.n_states, 1.0 / a.n_states)
+            self.belief = resume_after(self.steps - 1, a.n_states).belief
             return StepBelief("", "", 0.0, -1, 0.0, math.log2(a.n_states), -math.inf)
         self.belief = out[0]
         s = summarise(out, self.index)
@@ -121,20 +124,22 @@ def decoded(pomdp: Pomdp, params: ModelParams, trace: Trace, block: int | None =
             return np.log(observation_table(arrays.sensor, arrays.combo_classes, trace.reports[a:z]))
 
     route = np.full(n, -1, dtype=np.int64)
-    start = 0
+    start, belief = 0, start_belief(None, arrays.n_states)
     while start < n:
-        stop = _decode_stretch(arrays, log_val, log_lik, trace, start, size, route)
-        start = stop + 1
+        stop = _decode_stretch(arrays, log_val, log_lik, trace, start, belief, size, route)
+        start, belief = resume_after(stop, arrays.n_states)
     return route
 
 
 def _decode_stretch(
-    arrays, log_val: np.ndarray, log_lik, trace: Trace, start: int, size: int, route: np.ndarray
+    arrays, log_val: np.ndarray, log_lik, trace: Trace, start: int, belief: np.ndarray, size: int,
+    route: np.ndarray,
 ) -> int:
-    """Viterbi from `start` (unsure of the pose) up to the trace's end or the first step no
-    state explains; fills `route` for the stretch and returns where it stopped."""
+    """Viterbi from `start` and `belief` up to the trace's end or the first step no state
+    explains; fills `route` for the stretch and returns where it stopped."""
     n = len(trace)
-    delta = np.full(arrays.n_states, -math.log(arrays.n_states))
+    with np.errstate(divide="ignore"):
+        delta = np.log(belief)
     checkpoints, edges = [delta.copy()], [start]
     bp = np.empty((size, arrays.n_states), dtype=np.int32)
     t, stop = start, n
