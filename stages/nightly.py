@@ -9,70 +9,43 @@ starting from the last night's model, and written as a new model version
 them. A second run after a successful one finds nothing new and changes nothing.
 
 Faults. A log that cannot be read is recorded failed with its one-line error and the
-others go on. Every step is committed on its own: a log's row once its tables are
-written, a version once its directory is in place (written aside, then renamed); the
-catalog transaction that marks a version's logs learned is the only place that counts
-them, so a run killed at any point (kill -9) and started again finishes the work with
-nothing lost and nothing counted twice. Two runs on one catalog at once: the second
-refuses with a clear message (or, with `wait`, waits its turn).
+others go on. Every step is committed on its own (`pipeline.fleet.ledger`), so a run
+killed at any point (kill -9) and started again finishes the work with nothing lost and
+nothing counted twice. Two runs on one catalog at once: the second refuses with a clear
+message (or, with `wait`, waits its turn).
+
+This stage only orders the work: the ledger, the learner, health and the version
+directories are `pipeline.fleet`'s; the per-log task (`process_log`) runs the ingest and
+discretise stages.
 """
 
 from __future__ import annotations
 
 import contextlib
-import fcntl
-import os
-import shutil
-import signal
-import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import duckdb
-import pyarrow as pa
 
-from pipeline.results.catalog import DEFAULT_CATALOG, connect_catalog, register_runs
 from pipeline.errors import GrowbwError, LogError
-from pipeline.results.export import write_model_json
+from pipeline.fleet import ledger
 from pipeline.fleet.health import health_rows
-from pipeline.fleet.learner import NightResult, learn_night
-from pipeline.fleet.state import read_state, write_state
+from pipeline.fleet.learner import learn_night
+from pipeline.fleet.ledger import FleetLog, catalog_lock, crash_point
+from pipeline.fleet.state import read_state
 from pipeline.fleet.tasks import Runner
+from pipeline.fleet.versions import night_traces, version_dir, write_version
+from pipeline.hashing import tree_files
 from pipeline.learn.grow_bw import LearnSettings
-from pipeline.hashing import tree_digest, tree_files, tree_stat
-from pipeline.model.params import ModelParams
-from pipeline.results.learned import actuator_model_table, corridor_lengths_table, corridors_table, sensor_model_table
-from pipeline.tables import atomic_replace, make_table, temporary_dir_beside, write_table
 from pipeline.model.topomap import TopoMap, load_map
-from pipeline.model.traces import Trace, read_reports
+from pipeline.results.catalog import DEFAULT_CATALOG, connect_catalog, register_runs
 from stages.discretise import discretise_if_needed
 from stages.ingest import ingest_log
 
 __all__ = ["FleetLog", "NightlyOutcome", "discover", "process_log", "nightly"]
 
 Progress = Callable[[str], None]
-
-_SCHEMA = """
-CREATE TABLE IF NOT EXISTS fleet_logs (
-    site VARCHAR, source_digest VARCHAR, path VARCHAR, robot VARCHAR, night VARCHAR,
-    status VARCHAR, log_id VARCHAR, reports VARCHAR, error VARCHAR, version INTEGER,
-    stat VARCHAR,
-    PRIMARY KEY (site, source_digest));
-CREATE TABLE IF NOT EXISTS fleet_versions (
-    site VARCHAR, version INTEGER, night VARCHAR, directory VARCHAR, logs INTEGER,
-    robots INTEGER, steps BIGINT, states BIGINT, seconds DOUBLE,
-    PRIMARY KEY (site, version));
-"""
-
-
-@dataclass(frozen=True)
-class FleetLog:
-    """A log of the fleet: which robot, which night, where."""
-
-    robot: str
-    night: str
-    path: Path
 
 
 def discover(fleet_dir: Path) -> list[FleetLog]:
@@ -89,12 +62,6 @@ def discover(fleet_dir: Path) -> list[FleetLog]:
     return logs
 
 
-def _die_if_asked(point: str) -> None:
-    """Fault injection for the crash tests: GROWBW_KILL_AT=<point> kills this process."""
-    if os.environ.get("GROWBW_KILL_AT") == point:
-        os.kill(os.getpid(), signal.SIGKILL)
-
-
 def process_log(path: str, work_dir: str) -> dict:
     """A task: ingest and discretise one log; its reports table, or its one-line error."""
     try:
@@ -103,34 +70,6 @@ def process_log(path: str, work_dir: str) -> dict:
         return {"status": "ready", "log_id": ingested.log_id, "reports": str(reports), "error": None}
     except (LogError, GrowbwError) as err:
         return {"status": "failed", "log_id": None, "reports": None, "error": str(err)}
-
-
-@contextlib.contextmanager
-def catalog_lock(catalog: Path, wait: bool, progress: Progress) -> Iterator[None]:
-    """One nightly run per catalog: a lock file beside it."""
-    catalog.parent.mkdir(parents=True, exist_ok=True)
-    path = catalog.with_name(catalog.name + ".nightly.lock")
-    with path.open("a+") as f:
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            f.seek(0)
-            holder = f.read().strip() or "another process"
-            if not wait:
-                raise GrowbwError(
-                    f"{catalog}: another nightly run is working on this catalog ({holder}); "
-                    "try again later, or pass --wait"
-                ) from None
-            progress(f"{catalog}: waiting for the nightly run of {holder}")
-            fcntl.flock(f, fcntl.LOCK_EX)
-        f.seek(0)
-        f.truncate()
-        f.write(f"pid {os.getpid()} since {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
-        f.flush()
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 @dataclass
@@ -157,33 +96,11 @@ class NightlyOutcome:
         return "\n".join(lines)
 
 
-def _register(con: duckdb.DuckDBPyConnection, site: str, logs: Sequence[FleetLog]) -> int:
-    """Record logs not seen before (by content); their count. A log whose path, sizes and
-    times are as recorded is known without reading it."""
-    seen = set(con.execute("SELECT path, stat FROM fleet_logs WHERE site = ?", [site]).fetchall())
-    new = 0
-    for log in logs:
-        stat = tree_stat(log.path)
-        if (str(log.path), stat) in seen:
-            continue
-        digest = tree_digest(log.path)
-        known = con.execute("SELECT 1 FROM fleet_logs WHERE site = ? AND source_digest = ?", [site, digest]).fetchone()
-        if known is None:
-            con.execute(
-                "INSERT INTO fleet_logs VALUES (?, ?, ?, ?, ?, 'new', NULL, NULL, NULL, NULL, ?)",
-                [site, digest, str(log.path), log.robot, log.night, stat],
-            )
-            new += 1
-    return new
-
-
 def _prepare_logs(
     con: duckdb.DuckDBPyConnection, site: str, workspace: Path, client, outcome: NightlyOutcome, progress: Progress
 ) -> None:
     """Ingest and discretise every new log, a task each; record each as it finishes."""
-    rows = con.execute(
-        "SELECT source_digest, path FROM fleet_logs WHERE site = ? AND status = 'new' ORDER BY night, robot, path", [site]
-    ).fetchall()
+    rows = ledger.new_logs(con, site)
     if not rows:
         return
     work = lambda digest: str(workspace / "logs" / digest.split(":")[-1][:16])  # noqa: E731
@@ -197,98 +114,40 @@ def _prepare_logs(
         futures = {client.submit(process_log, path, work(digest), pure=False): digest for digest, path in by_size}
         results = ((futures[f], f.result()) for f in as_completed(futures))
     for k, (digest, r) in enumerate(results, start=1):
-        con.execute(
-            "UPDATE fleet_logs SET status = ?, log_id = ?, reports = ?, error = ? WHERE site = ? AND source_digest = ?",
-            [r["status"], r["log_id"], r["reports"], r["error"], site, digest],
-        )
+        ledger.record_prepared(con, site, digest, r)
         if r["error"]:
             outcome.failed.append(r["error"])
         progress(f"log {k} of {len(rows)}: {r['status']}")
-        _die_if_asked(f"prepared:{k}")
-
-
-def _traces(rows: Sequence[tuple[str, str]]) -> dict[str, list[Trace]]:
-    """Each robot's usable pieces of its logs of a night."""
-    out: dict[str, list[Trace]] = {}
-    for robot, reports in rows:
-        for trace in read_reports(Path(reports)):
-            out.setdefault(robot, []).extend(trace.usable_pieces())
-    return out
-
-
-def _version_tables(
-    site: str, version: int, night: str, result: NightResult, site_model: ModelParams, health: list[dict],
-    settings: LearnSettings,
-) -> dict[str, pa.Table]:
-    """A version's tables: those of a learned run, robot models tagged with their robot."""
-    run_id = f"{site}/v{version}"
-    pomdp, params = result.pomdp, result.state.params
-    tag = {"site": site, "version": version, "night": night}
-
-    def per_robot(name: str, table_of: Callable[[ModelParams, str], pa.Table]) -> pa.Table:
-        columns: dict[str, list] = {}
-        for robot in sorted(result.counts):
-            rows = table_of(params.for_robot(robot), run_id).to_pydict()
-            n = len(rows["run_id"])
-            for key, values in {**rows, **{k: [v] * n for k, v in {**tag, "robot": robot}.items()}}.items():
-                columns.setdefault(key, []).extend(values)
-        return make_table(name, columns)
-
-    health_cols = {k: [h[k] for h in health] for k in ("site", "version", "night", "robot", "steps", "sensor_moved", "actuator_moved", "sensor_from_fleet", "actuator_from_fleet", "flagged")}
-    return {
-        "corridors": corridors_table(pomdp, site_model, settings, run_id),
-        "corridor_lengths": corridor_lengths_table(pomdp, site_model, run_id),
-        "robot_sensor_model": per_robot("robot_sensor_model", sensor_model_table),
-        "robot_actuator_model": per_robot("robot_actuator_model", actuator_model_table),
-        "fleet_health": make_table("fleet_health", {"run_id": [run_id] * len(health), **health_cols}),
-    }
+        crash_point(f"prepared:{k}")
 
 
 def _learn_nights(
     con: duckdb.DuckDBPyConnection, site: str, topomap: TopoMap, workspace: Path, settings: LearnSettings,
-    runner: Runner, outcome: NightlyOutcome, progress: Progress,
+    runner: Runner | None, outcome: NightlyOutcome, progress: Progress,
 ) -> None:
-    nights = [n for (n,) in con.execute(
-        "SELECT DISTINCT night FROM fleet_logs WHERE site = ? AND status = 'ready' ORDER BY night", [site]).fetchall()]
-    for night in nights:
-        last = con.execute("SELECT max(version) FROM fleet_versions WHERE site = ?", [site]).fetchone()[0] or 0
-        previous_dir = con.execute("SELECT directory FROM fleet_versions WHERE site = ? AND version = ?", [site, last]).fetchone()
-        before = read_state(Path(previous_dir[0]) / "state.json") if previous_dir else None
-        rows = con.execute(
-            "SELECT robot, reports, source_digest FROM fleet_logs WHERE site = ? AND status = 'ready' AND night = ? ORDER BY robot, path",
-            [site, night]).fetchall()
-        traces = _traces([(r, p) for r, p, _ in rows])
+    for night in ledger.ready_nights(con, site):
+        last, previous_dir = ledger.last_version(con, site)
+        before = read_state(previous_dir / "state.json") if previous_dir else None
+        rows = ledger.night_logs(con, site, night)
+        traces = night_traces([(r, p) for r, p, _ in rows])
         if not traces:
-            con.execute("UPDATE fleet_logs SET status = 'empty' WHERE site = ? AND status = 'ready' AND night = ?", [site, night])
+            ledger.mark_empty(con, site, night)
             continue
         version = last + 1
         progress(f"night {night}: learning version {version} from {len(rows)} log(s) of {len(traces)} robot(s)")
         result = learn_night(topomap, traces, before, settings, runner, progress=progress)
+        progress(
+            f"night {night}: version {version} learned from {result.steps} steps"
+            + (f", {result.dropped} unexplained step(s) left out" if result.dropped else "")
+        )
         health = health_rows(site, version, night, result.counts, before)
-        target = workspace / site / "versions" / f"{version:04d}-{night}"
-        scratch = temporary_dir_beside(target)
-        try:
-            built = scratch / target.name
-            built.mkdir()
-            write_state(built / "state.json", result.state)
-            site_model = result.state.params.site_model(sorted(result.counts))
-            for name, table in _version_tables(site, version, night, result, site_model, health, settings).items():
-                write_table(table, built / f"{name}.parquet")
-            write_model_json(built / "model.json", result.pomdp, site_model)
-            atomic_replace(built, target, scratch)
-        finally:
-            shutil.rmtree(scratch, ignore_errors=True)
-        _die_if_asked("written")
-        digests = [d for _, _, d in rows]
-        con.execute("BEGIN TRANSACTION")
-        con.execute(
-            "INSERT INTO fleet_versions VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            [site, version, night, str(target), len(rows), len(traces), result.steps, result.pomdp.n_states, result.seconds])
-        con.executemany(
-            "UPDATE fleet_logs SET status = 'learned', version = ? WHERE site = ? AND source_digest = ?",
-            [[version, site, d] for d in digests])
-        con.execute("COMMIT")
-        _die_if_asked("committed")
+        target = write_version(version_dir(workspace, site, version, night), site, version, night, result, health, settings)
+        crash_point("written")
+        ledger.record_version(
+            con, site, version, night, target, [d for _, _, d in rows], len(traces), result.steps,
+            result.pomdp.n_states, result.seconds,
+        )
+        crash_point("committed")
         outcome.versions.append((version, night, target))
         outcome.health += health
 
@@ -323,12 +182,10 @@ def nightly(
         logs = discover(fleet_dir)
         with contextlib.ExitStack() as stack:
             con = stack.enter_context(connect_catalog(catalog))
-            con.execute(_SCHEMA)
-            outcome.new_logs = _register(con, site, logs)
-            _die_if_asked("registered")
-            pending = con.execute(
-                "SELECT count(*) FROM fleet_logs WHERE site = ? AND status IN ('new', 'ready')", [site]).fetchone()[0]
-            if pending:
+            con.execute(ledger.LEDGER_SCHEMA)
+            outcome.new_logs = ledger.register_logs(con, site, logs)
+            crash_point("registered")
+            if ledger.pending_logs(con, site):
                 client = None
                 if distributed:
                     from pipeline.fleet.cluster import DaskRunner, dask_client

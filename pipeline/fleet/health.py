@@ -77,7 +77,7 @@ def health_rows(
     failing robot then stands out, and does not drag the healthy ones with it, as a fleet
     mean would)."""
     tonight = night_estimates(counts, settings.prior_strength)
-    rows = []
+    rows: list[dict[str, Any]] = []
     for robot, (sensor, actuator) in tonight.items():
         own = counts[robot]
         ws, wa = own.sensor.sum(axis=-1), own.actuator.sum(axis=-1)
@@ -90,10 +90,10 @@ def health_rows(
             "sensor_from_fleet": min((model_distance(sensor, o[0], ws) for o in others), default=0.0),
             "actuator_from_fleet": min((model_distance(actuator, o[1], wa) for o in others), default=0.0),
         })
-    spread = [r["sensor_from_fleet"] for r in rows]
+    spread: list[float] = [r["sensor_from_fleet"] for r in rows]
     for k, r in enumerate(rows):
-        others = spread[:k] + spread[k + 1 :]
-        typical = float(np.median(others)) if others else 0.0
+        rest = spread[:k] + spread[k + 1 :]
+        typical = float(np.median(rest)) if rest else 0.0
         r["flagged"] = bool(
             len(rows) > settings.min_robots
             and r["sensor_from_fleet"] > max(settings.min_distance, settings.typical_factor * typical)

@@ -32,7 +32,7 @@ import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
-from typing import Generic, Protocol, TypeVar
+from typing import Any, ClassVar, Generic, Protocol, TypeVar
 
 import numpy as np
 
@@ -141,6 +141,8 @@ class LengthParams(Protocol):
     """Parameters with a length distribution per group (a dataclass: the rounds replace
     `lengths` when the ranges change)."""
 
+    __dataclass_fields__: ClassVar[dict[str, Any]]
+
     @property
     def lengths(self) -> Mapping[str, np.ndarray]: ...
 
@@ -242,7 +244,8 @@ def grow_rounds(
             else (dict(bounds), ())
         )
         last = not grown or out_of_rounds(round_no, grown, settings)
-        floors, raised = new_bounds, ()
+        raised: tuple[str, ...] = ()
+        floors = new_bounds
         if not last:
             counted = pomdp.unflatten_lengths(fit.stats.lengths)
             floors, raised = raise_floors(
@@ -273,7 +276,7 @@ def grow_rounds(
             )
         if last:
             break
-        params = replace(  # type: ignore[type-var]
+        params = replace(
             params,
             lengths={
                 g: regrid_lengths(pmf, bounds[g], floors[g]) if g in grown or g in raised else pmf

@@ -134,6 +134,7 @@ def test_a_failing_log_is_recorded_and_the_others_go_on(fleet, tmp_path):
 
 
 def test_known_logs_are_not_read_again_and_paths_outlive_the_working_directory(fleet, tmp_path, monkeypatch):
+    import pipeline.fleet.ledger as ledger
     import stages.nightly as stage
 
     monkeypatch.chdir(tmp_path)
@@ -147,7 +148,7 @@ def test_known_logs_are_not_read_again_and_paths_outlive_the_working_directory(f
     def no_reading(path):
         raise AssertionError(f"{path} was read again")
 
-    monkeypatch.setattr(stage, "tree_digest", no_reading)
+    monkeypatch.setattr(ledger, "tree_digest", no_reading)
     monkeypatch.chdir(fleet / "r1")
     assert stage.nightly(fleet, "k96", catalog=tmp_path / "cat.duckdb", distributed=False).new_logs == 0
     monkeypatch.undo()

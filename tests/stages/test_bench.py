@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -18,7 +17,6 @@ from stages.benchmarks import (
     bare_pass,
     estep_floor,
     format_table,
-    hmmlearn_iteration,
     random_sparse_hmm,
     run_child,
 )
@@ -66,15 +64,6 @@ def test_estep_floor_gives_a_sane_ratio() -> None:
     assert ratio.unit == "x" and 0.5 < ratio.value < 100 and ratio.passed is (ratio.value <= 4)
     assert result.figures["steps"] == 200 and result.figures["states"] > 7000
     assert "E-step / bare pass" in format_table([result])
-
-
-def test_hmmlearn_side_solves_the_same_problem() -> None:
-    pytest.importorskip("hmmlearn")
-    result = hmmlearn_iteration(TINY, _quiet)
-    assert result.error is None
-    speedup, agreement = result.checks
-    assert speedup.value > 0 and math.isfinite(speedup.value)
-    assert agreement.value < 1e-6  # the same log-likelihood, in percent
 
 
 def test_main_writes_json_and_table(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:

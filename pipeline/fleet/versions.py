@@ -1,0 +1,100 @@
+"""A night's model version on disk: `WORKSPACE/<site>/versions/<n>-<night>/` with the
+fleet state (`state.json`, tomorrow's starting point), the tables of a learned run (the
+site's lengths; each robot's sensor and actuator models tagged with it; fleet health) and
+the site's mean model as `model.json`. Written aside, then renamed into place."""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+
+from pipeline.fleet.learner import NightResult
+from pipeline.fleet.state import write_state
+from pipeline.learn.grow_bw import LearnSettings
+from pipeline.model.params import ModelParams
+from pipeline.model.traces import Trace, read_reports
+from pipeline.results.export import write_model_json
+from pipeline.results.learned import (
+    actuator_model_table,
+    corridor_lengths_table,
+    corridors_table,
+    sensor_model_table,
+)
+from pipeline.tables import (
+    atomic_replace,
+    make_table,
+    temporary_dir_beside,
+    write_table,
+)
+
+__all__ = ["HEALTH_COLUMNS", "night_traces", "version_dir", "version_tables", "write_version"]
+
+HEALTH_COLUMNS = (
+    "site", "version", "night", "robot", "steps", "sensor_moved", "actuator_moved", "sensor_from_fleet",
+    "actuator_from_fleet", "flagged",
+)
+
+
+def night_traces(rows: Sequence[tuple[str, str]]) -> dict[str, list[Trace]]:
+    """Each robot's usable pieces of its logs of a night, from (robot, reports table) rows."""
+    out: dict[str, list[Trace]] = {}
+    for robot, reports in rows:
+        for trace in read_reports(Path(reports)):
+            out.setdefault(robot, []).extend(trace.usable_pieces())
+    return out
+
+
+def version_dir(workspace: Path, site: str, version: int, night: str) -> Path:
+    return workspace / site / "versions" / f"{version:04d}-{night}"
+
+
+def version_tables(
+    site: str, version: int, night: str, result: NightResult, site_model: ModelParams,
+    health: Sequence[Mapping[str, Any]], settings: LearnSettings,
+) -> dict[str, pa.Table]:
+    """A version's tables: those of a learned run, robot models tagged with their robot."""
+    run_id = f"{site}/v{version}"
+    pomdp, params = result.pomdp, result.state.params
+    tag = {"site": site, "version": version, "night": night}
+
+    def per_robot(name: str, table_of: Callable[[ModelParams, str], pa.Table]) -> pa.Table:
+        columns: dict[str, list] = {}
+        for robot in sorted(result.counts):
+            rows = table_of(params.for_robot(robot), run_id).to_pydict()
+            n = len(rows["run_id"])
+            for key, values in {**rows, **{k: [v] * n for k, v in {**tag, "robot": robot}.items()}}.items():
+                columns.setdefault(key, []).extend(values)
+        return make_table(name, columns)
+
+    health_cols = {k: [h[k] for h in health] for k in HEALTH_COLUMNS}
+    return {
+        "corridors": corridors_table(pomdp, site_model, settings, run_id),
+        "corridor_lengths": corridor_lengths_table(pomdp, site_model, run_id),
+        "robot_sensor_model": per_robot("robot_sensor_model", sensor_model_table),
+        "robot_actuator_model": per_robot("robot_actuator_model", actuator_model_table),
+        "fleet_health": make_table("fleet_health", {"run_id": [run_id] * len(health), **health_cols}),
+    }
+
+
+def write_version(
+    target: Path, site: str, version: int, night: str, result: NightResult,
+    health: Sequence[Mapping[str, Any]], settings: LearnSettings,
+) -> Path:
+    """The version's directory, built beside `target` and renamed into place."""
+    scratch = temporary_dir_beside(target)
+    try:
+        built = scratch / target.name
+        built.mkdir()
+        write_state(built / "state.json", result.state)
+        site_model = result.state.params.site_model(sorted(result.counts))
+        for name, table in version_tables(site, version, night, result, site_model, health, settings).items():
+            write_table(table, built / f"{name}.parquet")
+        write_model_json(built / "model.json", result.pomdp, site_model)
+        atomic_replace(built, target, scratch)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    return target
