@@ -16,6 +16,7 @@ from pipeline.model.params import (
     N_OUTCOMES,
     N_REPORTS,
     N_SENSORS,
+    Action,
     LengthBounds,
     ModelParams,
     Priors,
@@ -172,3 +173,28 @@ def smooth_first(arrays: ModelArrays, trace: Trace, before: np.ndarray) -> np.nd
         beta /= beta.sum()
     gamma = alpha * beta
     return gamma / gamma.sum()
+
+
+def test_every_pass_leaves_out_the_same_unexplained_steps():
+    """One rule (`resume_after`) for a step no state explains: the E-step in each exact mode,
+    the filter, the Viterbi route and the step-by-step tracker leave out the same steps."""
+    from pipeline.learn.inference import resume_after, unexplained_steps
+    from pipeline.learn.localize import BeliefTracker, decoded, filtered
+    from tests.helpers import EXACT, dead_end_trace
+
+    pomdp, params, _, _ = dead_end_trace(5)
+    params = ModelParams(params.lengths, params.sensor, EXACT)
+    trace = Trace("room", [Action.FORWARD] * 12, np.full((12, 3), NO_READING))
+    arrays = model_arrays(pomdp, params)
+    dropped, _ = unexplained_steps(arrays, trace)
+    assert dropped >= 2
+    for plan in (EStepPlan("memory"), EStepPlan("checkpoint", block=3)):
+        counts = e_step(arrays, [trace], plan)
+        assert counts.dropped == dropped and counts.steps == len(trace) - dropped
+    lost = filtered(pomdp, params, trace)["place"] < 0
+    assert lost.sum() == dropped
+    np.testing.assert_array_equal(decoded(pomdp, params, trace) < 0, lost)
+    tracker = BeliefTracker(pomdp, params)
+    np.testing.assert_array_equal([tracker.update(a, r).state < 0 for a, r in zip(trace.actions, trace.reports)], lost)
+    step, belief = resume_after(4, pomdp.n_states)
+    assert step == 5 and belief == pytest.approx(pomdp.uniform_belief())
