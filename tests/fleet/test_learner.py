@@ -11,7 +11,12 @@ from pipeline.fleet.state import FleetParams, FleetPriors, FleetState
 from pipeline.fleet.tasks import LocalRunner
 from pipeline.learn.estep import EStepPlan
 from pipeline.learn.grow_bw import LearnSettings, learn
-from pipeline.model.params import Action, LengthBounds, ModelParams, factory_actuator_model
+from pipeline.model.params import (
+    Action,
+    LengthBounds,
+    ModelParams,
+    factory_actuator_model,
+)
 from pipeline.model.pomdp import compile_pomdp
 from pipeline.model.traces import NO_READING, Trace
 from pipeline.sim.sampling import sample_traces

@@ -9,7 +9,12 @@ from hmmlearn.hmm import CategoricalHMM
 
 from pipeline.learn.baum_welch import SufficientStats, expected_counts, model_m_step
 from pipeline.learn.estep import EStepPlan, e_step
-from pipeline.learn.inference import ModelArrays, combo_classes, model_arrays, observation_table
+from pipeline.learn.inference import (
+    ModelArrays,
+    combo_classes,
+    model_arrays,
+    observation_table,
+)
 from pipeline.model.params import (
     N_ACTIONS,
     N_CLASSES,
