@@ -70,8 +70,9 @@ def health_rows(
     before: FleetState | None,
     settings: HealthSettings = HealthSettings(),
 ) -> list[dict[str, Any]]:
-    """The `fleet_health` rows of a night: per robot, how far its models moved since the
-    last version, how far they are from the fleet's, and whether it is flagged.
+    """The `fleet_health` rows of a night: per robot, its steps counted and left out
+    (unexplained), how far its models moved since the last version, how far they are from
+    the fleet's, and whether it is flagged.
 
     A robot's distance from the fleet is its distance to the nearest other robot (one
     failing robot then stands out, and does not drag the healthy ones with it, as a fleet
@@ -85,6 +86,7 @@ def health_rows(
         old = before.params if before is not None and robot in before.params.sensor else None
         rows.append({
             "site": site, "version": version, "night": night, "robot": robot, "steps": int(own.steps),
+            "unexplained_steps": int(own.dropped),
             "sensor_moved": model_distance(sensor, old.sensor[robot], ws) if old else 0.0,
             "actuator_moved": model_distance(actuator, old.actuator[robot], wa) if old else 0.0,
             "sensor_from_fleet": min((model_distance(sensor, o[0], ws) for o in others), default=0.0),

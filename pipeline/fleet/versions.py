@@ -34,8 +34,8 @@ from pipeline.tables import (
 __all__ = ["HEALTH_COLUMNS", "night_traces", "version_dir", "version_tables", "write_version"]
 
 HEALTH_COLUMNS = (
-    "site", "version", "night", "robot", "steps", "sensor_moved", "actuator_moved", "sensor_from_fleet",
-    "actuator_from_fleet", "flagged",
+    "site", "version", "night", "robot", "steps", "unexplained_steps", "sensor_moved", "actuator_moved",
+    "sensor_from_fleet", "actuator_from_fleet", "flagged",
 )
 
 

@@ -6,9 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from pipeline.fleet.health import health_rows
 from pipeline.fleet.learner import FleetProblem, FleetStats, learn_night
 from pipeline.fleet.state import FleetParams, FleetPriors, FleetState
 from pipeline.fleet.tasks import LocalRunner
+from pipeline.fleet.versions import version_tables
 from pipeline.learn.estep import EStepPlan
 from pipeline.learn.grow_bw import LearnSettings, learn
 from pipeline.model.params import (
@@ -71,6 +73,11 @@ def test_unexplained_steps_are_left_out_and_counted():
     assert night.dropped >= 1 and night.steps + night.dropped == 12
     assert night.rounds[-1].dropped == night.dropped == night.counts["r1"].dropped
     assert np.isfinite(night.rounds[-1].log_likelihood)
+    health = health_rows("s", 1, "n1", night.counts, state)
+    site_model = night.state.params.site_model(["r1"])
+    table = version_tables("s", 1, "n1", night, site_model, health, LearnSettings())["fleet_health"]
+    assert table.column("unexplained_steps").to_pylist() == [night.dropped]
+    assert table.column("steps").to_pylist() == [night.steps]
 
 
 def test_the_fleet_problem_pools_lengths_and_keeps_each_robots_models(rng):
