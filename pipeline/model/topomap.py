@@ -18,6 +18,8 @@ from typing import Any
 import jsonschema
 from ruamel.yaml import YAML
 from ruamel.yaml.error import MarkedYAMLError, YAMLError
+from ruamel.yaml.nodes import MappingNode, SequenceNode
+from ruamel.yaml.nodes import Node as YamlNode
 
 from pipeline.errors import MapError
 from schemas import SCHEMA_DIR
@@ -221,6 +223,7 @@ def read_yaml(path: Path, error: type[Exception] = MapError) -> Any:
     except (OSError, UnicodeDecodeError) as err:
         raise error(f"{path}: cannot read: {err}") from err
     try:
+        _check_expansion(YAML(typ="safe", pure=True).compose(text), path, error)
         return YAML(typ="safe", pure=True).load(text)
     except MarkedYAMLError as err:
         mark = err.problem_mark or err.context_mark
@@ -230,6 +233,48 @@ def read_yaml(path: Path, error: type[Exception] = MapError) -> Any:
     except YAMLError as err:
         first = str(err).strip().splitlines()[0] if str(err).strip() else "invalid YAML"
         raise error(f"{path}: {first}") from err
+    except RecursionError:
+        raise error(f"{path}: nested too deeply to be a map") from None
+
+
+MAX_YAML_NODES = 100_000
+"""The most values a map file may expand to: a map of thousands of corridors is a few tens
+of thousands; aliases (`*x`) that repeat an anchor beyond it are a "billion laughs" bomb."""
+
+
+def _check_expansion(root: YamlNode | None, path: Path, error: type[Exception]) -> None:
+    """Refuse a document whose aliases would expand past MAX_YAML_NODES values, or that
+    contains itself, before anything is built from it: the composed graph shares each
+    anchored node, so counting it costs one visit a node, however large the expansion."""
+    sizes: dict[int, int] = {}
+    active: set[int] = set()
+
+    def size(node: YamlNode) -> int:
+        key = id(node)
+        if key in sizes:
+            return sizes[key]
+        if key in active:
+            raise error(f"{path}: an alias refers to a node that contains it (a recursive YAML document)")
+        active.add(key)
+        children: Iterable[YamlNode] = ()
+        if isinstance(node, MappingNode):
+            children = (part for pair in node.value for part in pair)
+        elif isinstance(node, SequenceNode):
+            children = node.value
+        total = 1
+        for child in children:
+            total += size(child)
+            if total > MAX_YAML_NODES:
+                raise error(
+                    f"{path}: aliases expand the document past {MAX_YAML_NODES:,} values (a YAML alias bomb?); "
+                    "write the map without them"
+                )
+        active.discard(key)
+        sizes[key] = total
+        return total
+
+    if root is not None:
+        size(root)
 
 
 def _normalise_names(data: Any) -> Any:

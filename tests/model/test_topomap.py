@@ -152,3 +152,29 @@ def test_sketch_coordinates_give_a_drawn_length(tmp_path):
     assert m.corridors["c2"].xy_m == 1.0  # J3 [4, 5] lies 1 m south of J2 [7.5, 6]
     assert m.corridors["c3"].xy_m is None  # J4 has no xy
     assert m.group_of("c1").xy_m == 7.5
+
+
+def alias_bomb(levels: int) -> str:
+    """A "billion laughs" document: each level's list repeats the one before 9 times."""
+    lines = ['l0: &l0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
+    lines += [f"l{k}: &l{k} [{', '.join([f'*l{k - 1}'] * 9)}]" for k in range(1, levels)]
+    return "\n".join(lines) + "\nname: bomb\nnodes: {J1: {}}\ncorridors: {}\n"
+
+
+def test_an_alias_bomb_is_refused_before_it_expands(tmp_path):
+    # 9**9 = 387 million values if expanded: built, this takes minutes and gigabytes
+    with pytest.raises(MapError, match=r"map\.yaml: aliases expand the document past 100,000 values"):
+        load_map(write(tmp_path, alias_bomb(9)))
+
+
+def test_a_recursive_or_deeply_nested_document_is_one_line(tmp_path):
+    with pytest.raises(MapError, match=r"map\.yaml: an alias refers to a node that contains it"):
+        load_map(write(tmp_path, "a: &a [1, *a]\n"))
+    with pytest.raises(MapError, match=r"map\.yaml: nested too deeply"):
+        load_map(write(tmp_path, "a: " + "[" * 20000 + "]" * 20000 + "\n"))
+
+
+def test_a_few_aliases_are_still_allowed(tmp_path):
+    text = GOOD.replace("J2: {openings: [N]}", "J2: {openings: &doors [N]}").replace("J4:", "J4: {openings: *doors}")
+    topomap = load_map(write(tmp_path, text))
+    assert topomap.nodes["J4"].openings == topomap.nodes["J2"].openings
