@@ -8,29 +8,29 @@ from pathlib import Path
 
 __all__ = ["file_digest", "tree_files", "tree_digest", "tree_stat", "digest_strings"]
 
-_CHUNK = 1 << 20
-
-
 def file_digest(path: Path) -> str:
     """SHA-256 of a file's bytes, streamed (hex, 64 characters)."""
-    h = hashlib.sha256()
     with Path(path).open("rb") as f:
-        while chunk := f.read(_CHUNK):
-            h.update(chunk)
-    return h.hexdigest()
+        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 def tree_files(path: Path) -> list[Path]:
-    """A file, or a directory's files (a ROS 2 bag), sorted; none if it is not there."""
+    """A regular file, or a directory's regular files (a ROS 2 bag), sorted; none if it is
+    not there or is neither (a FIFO or a device would block or never end when read)."""
     path = Path(path)
-    return [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+    if path.is_file():
+        return [path]
+    return sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else []
 
 
 def tree_digest(path: Path) -> str:
-    """SHA-256 of a file, or of a directory's files (names and contents, sorted)."""
+    """SHA-256 of a file, or of a directory's regular files (names and contents, sorted);
+    of a special file (a FIFO), its name only: it is never opened."""
     path = Path(path)
     if path.is_file():
         return file_digest(path)
+    if not path.is_dir():
+        return digest_strings(["not a regular file or directory", str(path)])
     h = hashlib.sha256()
     for child in tree_files(path):
         h.update(str(child.relative_to(path)).encode())

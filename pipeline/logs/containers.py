@@ -17,7 +17,8 @@ Every problem is a one-line `LogError` naming the file.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import stat
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -47,9 +48,29 @@ def _detect(path: Path) -> tuple[str, dict[str, Any] | None]:
         msg = f"{path}: no such file or directory"
         raise LogError(msg)
     if path.is_dir():
+        _refuse_special(path.iterdir())
         meta = _read_metadata(path)
         return _directory_container(path, meta), meta
+    _refuse_special([path])
     return _file_container(path), None
+
+
+def _refuse_special(paths: Iterable[Path]) -> None:
+    """LogError for a path that is neither a regular file nor a directory (a FIFO, a socket,
+    a device): reading one would block or never end, so it is never opened."""
+    for path in paths:
+        if not (path.is_file() or path.is_dir()):
+            kind = _special_kind(path)
+            msg = f"{path}: not a log: {kind}, not a regular file or a directory"
+            raise LogError(msg)
+
+
+def _special_kind(path: Path) -> str:
+    mode = path.lstat().st_mode if path.exists() or path.is_symlink() else 0
+    if stat.S_ISLNK(mode):
+        return "a dangling symbolic link"
+    kinds = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"))
+    return next((name for test, name in kinds if test(mode)), "a special file")
 
 
 def _file_container(path: Path) -> str:

@@ -12,9 +12,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-import stages.ingest as ingest
 from pipeline.errors import LogError
+from pipeline.logs import ingest
 from pipeline.logs import source as logsource
+from pipeline.logs.ingest import hash_array
 from pipeline.logs.reader import LaserScanRecord, OdometrySample, RangeRecord, open_log
 from pipeline.logs.writer import CONTAINER_OF_FORMAT, FORMATS, LogWriter
 from pipeline.tables import make_table, read_table, table_schema
@@ -263,9 +264,9 @@ def test_columns_hash_as_they_did_row_by_row(rng: np.random.Generator) -> None:
     ):
         for part in (column, column.slice(7, 40), column.slice(len(column) - 1)):
             h = hashlib.sha256()
-            ingest._hash_array(h, part)
+            hash_array(h, part)
             assert h.hexdigest() == _hash_row_by_row(part)
     h = hashlib.sha256()
     for start in range(0, 200, 64):  # however a column is batched, its hash is the same
-        ingest._hash_array(h, pa.array(beams[start : start + 64], type=pa.list_(pa.float32())))
+        hash_array(h, pa.array(beams[start : start + 64], type=pa.list_(pa.float32())))
     assert h.hexdigest() == _hash_row_by_row(pa.array(beams, type=pa.list_(pa.float32())))
