@@ -58,8 +58,10 @@ COLUMN_KINDS = (ODOMETRY, LASER_SCAN, RANGE)
 
 
 def planar_yaw(qx: float, qy: float, qz: float, qw: float) -> float:
-    """Heading of a quaternion, counter-clockwise about +z (ZYX Euler yaw)."""
-    return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    """Heading of a quaternion, counter-clockwise about +z (ZYX Euler yaw); NaN if a
+    component is not finite (atan2 would make a finite angle of some infinities)."""
+    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return yaw if math.isfinite(qx + qy + qz + qw) else math.nan
 
 
 def _stamp_ns(header: Any) -> int:

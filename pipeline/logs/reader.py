@@ -47,6 +47,7 @@ from typing import Any
 
 from pipeline.errors import LogError
 from pipeline.logs.containers import detect_container, open_source
+from pipeline.logs.physics import Physics
 from pipeline.logs.convert import COLUMN_KINDS, RecordColumns, Row, column_builder, record_of, row_of
 from pipeline.logs.source import Notes, RawMessage, Source, one_line
 from pipeline.logs.types import (
@@ -311,15 +312,16 @@ class LogReader:
                 yield builder.take()
 
     def _rows(self) -> Iterator[tuple[str, str, int, Row]]:
-        """(topic, message type, t_ns, row) of each selected message that reads, in time
-        order; counts those that do not and the stamps that go back, for `warnings`.
+        """(topic, message type, t_ns, row) of each selected message that reads and passes
+        the checks of `pipeline.logs.physics`, in time order; counts those that do not, for
+        `warnings`, and raises LogError at the end if too few passed.
 
         A row is read straight from the bytes where the source has a fast reader and it
         accepts them, else from the message the library decodes."""
         kinds = self.selection.kinds()
         failed = Counter[str]()
-        backwards = Counter[str]()
-        last: dict[str, int] = {}
+        physics = Physics(self.path, kinds)
+        check = physics.check
         for topic, log_time_ns, data, decode, fast in _tie_sorted(self._source.messages(kinds)):
             msgtype = kinds[topic]
             row = fast(data) if fast is not None else None
@@ -331,13 +333,14 @@ class LogReader:
                     continue
                 row = row_of(msgtype, msg)
             t_ns = row[0] or log_time_ns
-            if t_ns < last.get(topic, t_ns):
-                backwards[topic] += 1
-            last[topic] = t_ns
+            row = check(topic, msgtype, t_ns, row)
+            if row is None:
+                continue
             self.messages_read += 1
             yield topic, msgtype, t_ns, row
         self._notes.warnings.extend(f"{n} messages on {t} could not be decoded, skipped" for t, n in failed.items())
-        self._notes.warnings.extend(f"{n} stamps on {t} go back in time" for t, n in backwards.items())
+        self._notes.warnings.extend(physics.warnings())
+        physics.refuse_if_too_little()
 
     def close(self) -> None:
         """Close the underlying files."""

@@ -319,9 +319,13 @@ class LogWriter:
         topic: str = "/odom",
         frame_id: str = "odom",
         child_frame_id: str = "base_link",
+        *,
+        stamp_ns: int | None = None,
     ) -> None:
-        """A `nav_msgs/Odometry`: planar pose in `frame_id`, forward and turn rates of the body."""
-        message = self._messages.odometry(t_ns, (x_m, y_m, yaw_rad), (vx_mps, wz_radps), (frame_id, child_frame_id))
+        """A `nav_msgs/Odometry`: planar pose in `frame_id`, forward and turn rates of the body.
+        `stamp_ns`: a header stamp other than the log time `t_ns` (a driver's own clock)."""
+        stamp = t_ns if stamp_ns is None else stamp_ns
+        message = self._messages.odometry(stamp, (x_m, y_m, yaw_rad), (vx_mps, wz_radps), (frame_id, child_frame_id))
         self._write(topic, ODOMETRY, t_ns, message)
 
     def laser_scan(
@@ -334,12 +338,15 @@ class LogWriter:
         range_max_m: float,
         topic: str = "/scan",
         frame_id: str = "laser",
+        *,
+        stamp_ns: int | None = None,
     ) -> None:
-        """A `sensor_msgs/LaserScan`; `ranges_m`: shape (beams,), stored as float32."""
+        """A `sensor_msgs/LaserScan`; `ranges_m`: shape (beams,), stored as float32;
+        `stamp_ns` as for `odometry`."""
         ranges = np.asarray(ranges_m, dtype=np.float32)
         message = self._messages.make(
             LASER_SCAN,
-            header=self._messages.header(t_ns, frame_id),
+            header=self._messages.header(t_ns if stamp_ns is None else stamp_ns, frame_id),
             angle_min=float(angle_min_rad),
             angle_max=float(angle_min_rad + angle_increment_rad * max(len(ranges) - 1, 0)),
             angle_increment=float(angle_increment_rad),

@@ -3,6 +3,7 @@ physics, damaged chunks. Each is built with the project's writers in `tmp_path`.
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
@@ -12,11 +13,14 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pipeline.errors import LogError
 from pipeline.hashing import tree_digest, tree_files
 from pipeline.logs.reader import open_log
+from pipeline.logs.writer import LogWriter
+from pipeline.tables import read_table
 from stages.ingest import ingest_log, ingest_logs
 from tests.helpers import ROOT, write_recording
 
@@ -94,3 +98,123 @@ def test_a_temporary_in_use_by_a_live_ingest_is_left_alone(tmp_path: Path) -> No
     (dead / "odometry.parquet").parent.mkdir()
     (dead / ".in-use").touch()
     assert remove_leftovers(tmp_path) == [dead]
+
+
+# --------------------------------------------------------------------------- physics
+
+
+def drive(path: Path, steps: int = 200, *, odometry=None, scan=None, stamp=None, fmt: str = "mcap") -> Path:
+    """A straight drive at 0.2 m/s, odometry at 20 Hz and a 91-beam scan every 5th step;
+    `odometry(i, pose)`, `scan(i, fields)` and `stamp(i, t_ns)` (the header stamp of a log
+    time) may break step i."""
+    with LogWriter(path, fmt) as log:
+        for i in range(steps):
+            t_ns = 1_000_000_000 + i * 50_000_000
+            stamp_ns = stamp(i, t_ns) if stamp else t_ns
+            pose = (0.01 * i, 0.0, 0.0, 0.2, 0.0)
+            log.odometry(t_ns, *(odometry(i, pose) if odometry else pose), stamp_ns=stamp_ns)
+            if i % 5 == 0:
+                fields = {
+                    "ranges_m": 1.0 + 0.5 * np.abs(np.sin(np.arange(91) * 0.1)),
+                    "angle_min_rad": -math.pi / 2, "angle_increment_rad": math.pi / 90,
+                    "range_min_m": 0.05, "range_max_m": 8.0,
+                }
+                log.laser_scan(t_ns, **(scan(i, fields) if scan else fields), stamp_ns=stamp_ns)
+    return path
+
+
+def broken_scans(every: int, **changes):
+    return lambda i, f: {**f, **changes} if (i // 5) % every == 0 else f
+
+
+@pytest.mark.parametrize(
+    ("changes", "reason"),
+    [
+        ({"ranges_m": np.zeros(0)}, "no beams"),
+        ({"range_min_m": 9.0}, "range_min > range_max"),
+        ({"angle_increment_rad": 0.0}, "angle_increment 0"),
+        ({"ranges_m": np.full(91, np.nan)}, "no beam within"),
+        ({"ranges_m": np.full(91, np.inf)}, "no beam within"),
+        ({"ranges_m": np.full(91, -1.0)}, "no beam within"),
+        ({"range_max_m": np.inf}, "range limits that are not finite"),
+    ],
+)
+def test_broken_scans_are_dropped_with_a_warning_and_refused_when_all_are(tmp_path: Path, changes, reason) -> None:
+    some = drive(tmp_path / "some.mcap", scan=broken_scans(4, **changes))  # 10 of 40 scans broken
+    result = ingest_log(some, tmp_path / "out")
+    assert result.rows["scans"] == 30
+    assert any(f"dropped 10 of 40 messages on /scan: 10 with {reason}" in w for w in result.warnings)
+    every = drive(tmp_path / "every.mcap", scan=broken_scans(1, **changes))
+    with pytest.raises(LogError, match=rf"every\.mcap: too little usable range data: 0 of 40 messages on /scan .*{reason}"):
+        ingest_log(every, tmp_path / "out")
+
+
+@pytest.mark.parametrize(
+    ("stamp", "kept"),
+    [
+        (lambda i, t: 1_000_000_000, None),  # all equal
+        (lambda i, t: 100_000_000_000 - i * 50_000_000, None),  # backwards
+        (lambda i, t: t - 75_000_000 if i % 10 == 5 else t, 180),  # every 10th one goes back
+    ],
+)
+def test_stamps_that_stand_still_or_go_back_are_dropped(tmp_path: Path, stamp, kept) -> None:
+    log = drive(tmp_path / "run.mcap", stamp=stamp)
+    if kept is None:
+        with pytest.raises(LogError, match=r"run\.mcap: too little usable odometry: 1 of 200 .*repeats or goes back"):
+            ingest_log(log, tmp_path / "out")
+        return
+    result = ingest_log(log, tmp_path / "out")
+    assert result.rows["odometry"] == kept
+    assert any("messages on /odom: 20 with a stamp that repeats or goes back in time" in w for w in result.warnings)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        (math.inf, 0.0, 0.0, 0.2, 0.0),
+        (math.nan, 0.0, 0.0, 0.2, 0.0),
+        (0.0, 0.0, math.nan, 0.2, 0.0),
+        (0.0, 0.0, 0.0, math.inf, 0.0),
+    ],
+)
+def test_odometry_that_is_not_finite_is_dropped(tmp_path: Path, bad) -> None:
+    log = drive(tmp_path / "run.mcap", odometry=lambda i, pose: bad if i % 20 == 7 else pose)
+    result = ingest_log(log, tmp_path / "out")
+    assert result.rows["odometry"] == 190
+    assert any("dropped 10 of 200 messages on /odom: 10 with a position, quaternion or velocity" in w for w in result.warnings)
+    x = read_table("odometry", result.directory / "odometry.parquet").column("x_m").to_numpy()
+    assert np.isfinite(x).all()
+
+
+def test_a_quaternion_of_infinities_is_not_finite(tmp_path: Path) -> None:
+    from pipeline.logs.convert import planar_yaw
+
+    assert math.isnan(planar_yaw(0.0, 0.0, math.inf, 1.0)) and math.isnan(planar_yaw(math.nan, 0, 0, 1))
+    assert planar_yaw(0.0, 0.0, math.sin(0.25), math.cos(0.25)) == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("persists", [False, True])
+def test_a_jump_of_a_billion_metres_is_taken_out_of_the_path(tmp_path: Path, persists: bool) -> None:
+    def jump(i, pose):
+        x, *rest = pose
+        return (x + 1e9, *rest) if i == 100 or (persists and i > 100) else pose
+
+    result = ingest_log(drive(tmp_path / "run.mcap", odometry=jump), tmp_path / "out")
+    jumps = 1 if persists else 2  # a spike jumps out and back
+    assert any(f"{jumps} jump(s) in the odometry on /odom (up to 1e+09 m" in w for w in result.warnings)
+    x = read_table("odometry", result.directory / "odometry.parquet").column("x_m").to_numpy()
+    assert len(x) == 200 and np.abs(np.diff(x)).max() <= 0.0101  # the path goes on at 0.01 m a step
+    assert x[-1] == pytest.approx(0.01 * (199 - jumps), abs=1e-6)
+
+
+def test_a_broken_log_is_learned_from_only_with_a_warning_or_refused_by_the_cli(tmp_path: Path) -> None:
+    """The same through `growbw ingest`: exit 2 and one line naming the file, never 0 in silence."""
+    every = drive(tmp_path / "every.mcap", scan=broken_scans(1, range_min_m=9.0))
+    run = subprocess.run(
+        [sys.executable, "-m", "stages.cli", "ingest", str(every), "--out", str(tmp_path / "out")],
+        env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=120,
+    )
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines() == [
+        f"{every}: too little usable range data: 0 of 40 messages on /scan pass the checks (40 with range_min > range_max)"
+    ]

@@ -187,14 +187,15 @@ def test_the_real_aces_log_is_ingested(tmp_path: Path) -> None:
 
 
 def _ragged_laser_log(path: Path, fmt: str) -> Path:
-    """Scans of 0 to 6 beams from two lasers, non-ASCII frame names, no /tf_static."""
+    """Scans of 1 to 7 beams from two lasers, non-ASCII frame names, no /tf_static (a scan
+    of no beams, or an angle_increment of 0, is dropped: `pipeline.logs.physics`)."""
     with LogWriter(path, fmt) as log:
         for i in range(30):
             t_ns = 10**9 + i * 10**7
             log.odometry(t_ns, 0.1 * i, -0.05 * i, 0.3 * i, 0.5, -0.1, frame_id="odöm")
             if i % 2 == 0:
-                ranges = [1.0 + 0.25 * k for k in range(i % 7)]
-                log.laser_scan(t_ns, ranges, -0.5, 0.01 * i, 0.02, 9.0, frame_id=["laser", "läser_2"][i % 4 // 2])
+                ranges = [1.0 + 0.25 * k for k in range(i % 7 + 1)]
+                log.laser_scan(t_ns, ranges, -0.5, 0.01 * (i + 1), 0.02, 9.0, frame_id=["laser", "läser_2"][i % 4 // 2])
     return path
 
 
@@ -203,8 +204,9 @@ _RECORDINGS = {
     "laser": lambda path, fmt: write_recording(path, fmt),
     "ragged": _ragged_laser_log,
 }
-_ROW_BY_ROW_IDS = {"sonar": "16eda1ea6067fac6", "laser": "3bf19eaa7b53a69e", "ragged": "2b3ad850a858b9e7"}
-"""What the ingest that built its tables row by row from records gave these recordings."""
+_ROW_BY_ROW_IDS = {"sonar": "16eda1ea6067fac6", "laser": "3bf19eaa7b53a69e", "ragged": "19813fd31ba1ffaa"}
+"""What the ingest that built its tables row by row from records gave these recordings
+(ragged: since its scans have at least one beam)."""
 
 
 @pytest.mark.parametrize("fmt", FORMATS)

@@ -211,11 +211,11 @@ def test_time_is_the_header_stamp_or_the_log_time_where_it_is_zero(tmp_path: Pat
     assert all(isinstance(t, int) for t in times)
 
 
-def test_stamps_going_back_in_time_are_reported(tmp_path: Path) -> None:
+def test_stamps_going_back_in_time_are_dropped_and_reported(tmp_path: Path) -> None:
     path = _ros2_bag_with_stamps(tmp_path / "back", [(1_000, 3_000), (2_000, 2_500), (3_000, 4_000)])
     with open_log(path) as log:
-        assert [m.t_ns for m in log.messages() if m.topic == "/odom"] == [3_000, 2_500, 4_000]
-    assert "1 stamps on /odom go back in time" in log.warnings
+        assert [m.t_ns for m in log.messages() if m.topic == "/odom"] == [3_000, 4_000]
+    assert "dropped 1 of 3 messages on /odom: 1 with a stamp that repeats or goes back in time" in log.warnings
 
 
 # ----------------------------------------------------------------------------- topic choice
@@ -225,9 +225,9 @@ def test_several_odometry_topics_pick_the_busiest_and_warn(tmp_path: Path) -> No
     path = tmp_path / "two_odom.mcap"
     with LogWriter(path, "mcap") as log:
         for i in range(10):
-            log.odometry(i, i, 0, 0, 0, 0, topic="/wheel_odom")
+            log.odometry(i, 1e-9 * i, 0, 0, 0, 0, topic="/wheel_odom")
             if i % 2:
-                log.odometry(i, -i, 0, 0, 0, 0, topic="/odom")
+                log.odometry(i, -1e-9 * i, 0, 0, 0, 0, topic="/odom")  # 1 m/s
         log.laser_scan(5, [1.0], 0.0, 0.1, 0.1, 5.0)
     with open_log(path) as log:
         assert log.selection.odometry == "/wheel_odom"
@@ -534,7 +534,8 @@ def test_records_are_the_same_when_the_libraries_decode_every_message(
     monkeypatch.setattr(logsource, "fast_reader", lambda msgtype, *_: asked.append(msgtype))  # always None
     for kind, records in fast.items():
         assert read_all(path, topics={"range": kind}) == records
-        assert len(records) == 12 + 12
+        # odometry and sonars all; the scans of 0 beams and of [NaN, inf] are dropped (physics)
+        assert len(records) == {"/scan": 12 + 6, "/sonar": 12 + 12}[kind]
     assert set(asked) == {ODOMETRY, LASER_SCAN, RANGE}
 
 
