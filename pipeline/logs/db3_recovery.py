@@ -19,11 +19,10 @@ from collections.abc import Callable, Collection, Iterable, Iterator, Mapping, S
 from pathlib import Path
 from typing import Any, BinaryIO, NamedTuple
 
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from pipeline.errors import LogError
-from pipeline.logs.source import Notes, RawMessage, fast_reader_for, normalize_type, one_line
+from pipeline.logs.source import Notes, RawMessage, fast_reader_for, normalize_type, one_line, own_typestore
 from pipeline.logs.types import SQLITE_MAGIC, TopicInfo
 from pipeline.logs.wire import FastReader
 
@@ -191,15 +190,12 @@ class Db3Source:
         self._files = list(files)
         self._notes = notes
         self._topic_ids: dict[Path, dict[int, tuple[str, str]]] = {}
-        definitions: dict[str, Any] = {}
+        definitions: list[tuple[str, str]] = []
         for path in self._files:
             ids, defs = _db3_topics(path)
             self._topic_ids[path] = ids
-            definitions |= defs
-        self._typestore = typestore
-        if definitions:
-            self._typestore = get_typestore(Stores.EMPTY)
-            self._typestore.register(definitions)
+            definitions += defs
+        self._typestore = own_typestore(definitions, fallback=typestore)
         self._counts = counts
 
     def topics(self) -> dict[str, TopicInfo]:
@@ -274,7 +270,7 @@ def _db3_connect(path: Path) -> sqlite3.Connection:
     return con
 
 
-def _db3_topics(path: Path) -> tuple[dict[int, tuple[str, str]], dict[str, Any]]:
+def _db3_topics(path: Path) -> tuple[dict[int, tuple[str, str]], list[tuple[str, str]]]:
     """Topic id -> (name, type), and the message definitions the file carries (ROS 2 Iron on)."""
     con = _db3_connect(path)
     try:
@@ -282,13 +278,13 @@ def _db3_topics(path: Path) -> tuple[dict[int, tuple[str, str]], dict[str, Any]]
             int(i): (str(name), normalize_type(str(msgtype)))
             for i, name, msgtype in con.execute("SELECT id, name, type FROM topics")
         }
-        definitions: dict[str, Any] = {}
+        definitions: list[tuple[str, str]] = []
         tables = {row[0] for row in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
         if "message_definitions" in tables:
             rows = con.execute("SELECT topic_type, encoding, encoded_message_definition FROM message_definitions")
             for msgtype, encoding, text in rows:
                 if encoding == "ros2msg" and text:
-                    definitions |= get_types_from_msg(text, normalize_type(msgtype))
+                    definitions.append((normalize_type(msgtype), text))
     except sqlite3.DatabaseError as err:
         msg = f"{path}: cannot read the topics of this sqlite3 storage ({one_line(err)})"
         raise LogError(msg) from err

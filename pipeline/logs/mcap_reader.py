@@ -1,11 +1,14 @@
-"""Reading MCAP files with mcap itself: indexed when the summary is whole, else record by record.
+"""Reading MCAP files with mcap itself: indexed when the summary is whole, else as a stream.
 
 A plain `.mcap` log is always read here; a ROS 2 bag's MCAP storage only when rosbags
 cannot open the bag (cut, or no metadata.yaml). A finished file is read by its chunk
-indexes in log time order, one chunk in memory at a time. A file without a usable summary
-(the recorder was killed, or the file is cut) is streamed record by record through a
-strict file whose short reads raise, so a record cut mid-way is never half-parsed: the
-messages before the cut are kept and the cut is noted once.
+indexes in log time order (as mcap's `SeekingReader` does), one chunk in memory at a time,
+each read within the bounds its index gives: a damaged chunk (a records length that runs
+past it, data that does not decompress) is skipped and noted with what it held, and the
+chunks after it are kept. A file without a usable summary (the recorder was killed, or the
+file is cut) is read by mcap's `NonSeekingReader` through a strict file whose short reads
+raise, so a record cut mid-way is never half-parsed: the messages before the cut are kept
+and the cut is noted once.
 
 Only ROS 2 logs are accepted (CDR messages, `ros2msg` schemas), decoded with
 `mcap_ros2.decoder.DecoderFactory`, one decoder per channel; a channel whose schema is a
@@ -14,24 +17,38 @@ standard Odometry, LaserScan or Range also gets a fast reader (`pipeline.logs.wi
 
 from __future__ import annotations
 
+import heapq
+import io
 from collections import Counter
 from collections.abc import Callable, Collection, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from mcap.reader import SeekingReader
-from mcap.records import Channel, Footer, Message, Schema
-from mcap.stream_reader import StreamReader
+from mcap.data_stream import ReadDataStream
+from mcap.reader import NonSeekingReader, SeekingReader
+from mcap.records import Channel, Chunk, ChunkIndex, Message, Schema
+from mcap.stream_reader import breakup_chunk
 from mcap.summary import Summary
 from mcap_ros2.decoder import DecoderFactory
-from rosbags.typesys import get_types_from_msg
 
 from pipeline.errors import LogError
-from pipeline.logs.source import Notes, RawMessage, fast_reader_for, guarded, merge_topics, normalize_type, one_line
+from pipeline.logs.source import (
+    Notes,
+    RawMessage,
+    fast_reader_for,
+    guarded,
+    merge_topics,
+    normalize_type,
+    one_line,
+    own_typestore,
+)
 from pipeline.logs.types import TopicInfo
 from pipeline.logs.wire import FastReader
 
 __all__ = ["McapSource"]
+
+_RECORD_LIMIT = 1 << 30
+"""The largest record read at all (mcap's default is 4 GiB): a chunk is a few MiB."""
 
 
 class _StrictStream:
@@ -59,18 +76,18 @@ def _mcap_summary(f: BinaryIO) -> Summary | None:
     return summary
 
 
-def _messages_of(records: Iterable[Any], schemas: dict[int, Schema], channels: dict[int, Channel]) -> Iterator[Message]:
-    """The messages of an MCAP record stream up to its footer, filling in `schemas` and
-    `channels` as their records pass (they precede the messages that use them)."""
-    for record in records:
-        if isinstance(record, Schema):
-            schemas[record.id] = record
-        elif isinstance(record, Channel):
-            channels[record.id] = record
-        elif isinstance(record, Message):
-            yield record
-        elif isinstance(record, Footer):
-            return
+def _chunk_records(f: BinaryIO, index: ChunkIndex) -> list[Any]:
+    """The records of the chunk `index` points at, read within its bounds; raises if damaged."""
+    f.seek(index.chunk_start_offset)
+    data = f.read(index.chunk_length)
+    if len(data) < min(index.chunk_length, 9):
+        msg = "the file ends inside it"
+        raise EOFError(msg)
+    chunk = Chunk.read(ReadDataStream(_StrictStream(io.BytesIO(data[9:]))))  # past opcode and length
+    if chunk.uncompressed_size > _RECORD_LIMIT:  # zstd would allocate what it claims
+        msg = f"it claims {chunk.uncompressed_size} bytes uncompressed"
+        raise ValueError(msg)
+    return breakup_chunk(chunk, validate_crc=True)
 
 
 class _McapFile:
@@ -97,7 +114,10 @@ class _McapFile:
         channels: dict[int, Channel] = {}
         counts = Counter[int]()
         try:
-            for message in _messages_of(self._records(), schemas, channels):
+            for schema, channel, message in self._stream_reader().iter_messages(log_time_order=False):
+                channels[channel.id] = channel
+                if schema is not None:
+                    schemas[schema.id] = schema
                 counts[message.channel_id] += 1
         except Exception as err:  # noqa: BLE001 - any failure past the summary check is damage
             self._notes.cut(f"{self.path.name}: cut at byte {self._f.tell()} ({one_line(err)}), kept what precedes it")
@@ -126,29 +146,51 @@ class _McapFile:
                 msg = f"{self.path}: topic {topic} is {self._foreign[topic]}; MCAP logs must be ROS 2 (cdr, ros2msg)"
                 raise LogError(msg)
 
-    def _records(self) -> Iterator[Any]:
+    def _stream_reader(self) -> NonSeekingReader:
         self._f.seek(0)
-        return StreamReader(_StrictStream(self._f), record_size_limit=1 << 30).records  # type: ignore[arg-type]
+        return NonSeekingReader(_StrictStream(self._f), record_size_limit=_RECORD_LIMIT)  # type: ignore[arg-type]
 
     def messages(self, topics: Mapping[str, str]) -> Iterator[RawMessage]:
         raw = self._indexed(topics) if self.summary is not None else self._stream(topics)
         yield from guarded(raw, None if self._cut_noted else self._notes, self.path.name)
 
     def _indexed(self, topics: Mapping[str, str]) -> Iterator[RawMessage]:
-        """By the chunk indexes, in log time order, one chunk in memory at a time."""
-        self._f.seek(0)
-        reader = SeekingReader(self._f)
-        for schema, channel, message in reader.iter_messages(topics=list(topics), log_time_order=True):
-            yield self._raw(schema, channel, message, topics)
+        """By the chunk indexes, in log time order, one chunk in memory at a time (and those
+        that overlap it in time); a damaged chunk is skipped and noted."""
+        summary = self.summary
+        assert summary is not None
+        wanted = {cid for cid, c in summary.channels.items() if c.topic in topics}
+        queue: list[tuple[int, int, int, Any]] = [
+            (ci.message_start_time, ci.chunk_start_offset, -1, ci)
+            for ci in summary.chunk_indexes
+            if not ci.message_index_offsets or wanted & set(ci.message_index_offsets)
+        ]
+        heapq.heapify(queue)
+        lost: list[str] = []
+        while queue:
+            _, offset, position, item = heapq.heappop(queue)
+            if position >= 0:
+                channel = summary.channels[item.channel_id]
+                yield self._raw(summary.schemas.get(channel.schema_id), channel, item, topics)
+                continue
+            try:
+                records = _chunk_records(self._f, item)
+            except Exception as err:  # noqa: BLE001 - a damaged chunk makes mcap fail in many ways
+                lost.append(f"at byte {offset} ({item.message_start_time / 1e9:.3f}-{item.message_end_time / 1e9:.3f} s, {one_line(err)})")
+                continue
+            for k, record in enumerate(records):
+                if isinstance(record, Message) and record.channel_id in wanted:
+                    heapq.heappush(queue, (record.log_time, offset, k, record))
+        if lost:
+            self._notes.warnings.append(
+                f"{self.path.name}: {len(lost)} damaged chunk(s) skipped, their messages lost: {', '.join(lost)}"
+            )
 
     def _stream(self, topics: Mapping[str, str]) -> Iterator[RawMessage]:
-        """Record by record (no summary: unfinished or cut); raises where the file is cut."""
-        schemas: dict[int, Schema] = {}
-        channels: dict[int, Channel] = {}
-        for message in _messages_of(self._records(), schemas, channels):
-            channel = channels[message.channel_id]
-            if channel.topic in topics:
-                yield self._raw(schemas.get(channel.schema_id), channel, message, topics)
+        """By mcap's NonSeekingReader (no summary: unfinished or cut); raises where the file is cut."""
+        messages = self._stream_reader().iter_messages(topics=list(topics), log_time_order=False)
+        for schema, channel, message in messages:
+            yield self._raw(schema, channel, message, topics)
 
     def _raw(self, schema: Schema | None, channel: Channel, message: Message, topics: Mapping[str, str]) -> RawMessage:
         """The message with its channel's decoders (made once per channel, then cached)."""
@@ -168,7 +210,7 @@ def _fast_reader(schema: Schema | None, channel: Channel, topics: Mapping[str, s
         return None
     msgtype = normalize_type(schema.name)
     try:
-        definitions = get_types_from_msg(schema.data.decode(), msgtype)
+        definitions = own_typestore([(msgtype, schema.data.decode())]).fielddefs
     except Exception:  # noqa: BLE001 - a schema rosbags cannot parse is only decoded by mcap_ros2
         return None
     return fast_reader_for(channel.topic, msgtype, topics, "cdr", definitions)

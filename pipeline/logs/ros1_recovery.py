@@ -20,12 +20,11 @@ from pathlib import Path
 from typing import Any, BinaryIO, NamedTuple
 
 import lz4.frame
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.msg import normalize_msgtype
 from rosbags.typesys.store import Typestore
 
 from pipeline.errors import LogError
-from pipeline.logs.source import Notes, RawMessage, fast_reader_for, merge_topics, one_line
+from pipeline.logs.source import Notes, RawMessage, fast_reader_for, merge_topics, one_line, own_typestore
 from pipeline.logs.types import TopicInfo
 
 __all__ = ["Ros1ScanSource"]
@@ -130,12 +129,7 @@ class Ros1ScanSource:
         return self._f.tell(), struct.unpack("<Q", header.get("index_pos", bytes(8))[:8])[0]
 
     def _types(self) -> Typestore:
-        typestore = get_typestore(Stores.EMPTY)
-        types: dict[str, Any] = {}
-        for conn in self._connections.values():
-            types |= get_types_from_msg(conn.msgdef, conn.msgtype)
-        typestore.register(types)
-        return typestore
+        return own_typestore((conn.msgtype, conn.msgdef) for conn in self._connections.values())
 
     def _walk(self, on_cut: Callable[[str], None]) -> Iterator[tuple[int, int, bytes]]:
         """(connection id, log time ns, data) of each message, in file order; notes a cut."""

@@ -14,12 +14,24 @@ from collections.abc import Callable, Collection, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple, Protocol
 
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.msg import normalize_msgtype
+from rosbags.typesys.store import Typestore
 
 from pipeline.logs.types import TopicInfo
 from pipeline.logs.wire import FastReader, fast_reader
 
-__all__ = ["Notes", "RawMessage", "Source", "guarded", "one_line", "merge_topics", "normalize_type", "fast_reader_for"]
+__all__ = [
+    "Notes",
+    "RawMessage",
+    "Source",
+    "guarded",
+    "one_line",
+    "merge_topics",
+    "normalize_type",
+    "fast_reader_for",
+    "own_typestore",
+]
 
 
 @dataclass
@@ -110,3 +122,17 @@ def fast_reader_for(
     name, as rosbags parses them), if it is the type selected for the topic and standard."""
     msgtype = normalize_type(msgtype)
     return fast_reader(msgtype, encoding, definitions) if topics.get(topic) == msgtype else None
+
+
+def own_typestore(definitions: Iterable[tuple[str, str]], fallback: Typestore | None = None) -> Typestore:
+    """A typestore of the message definitions a log carries itself, as (type, text) pairs
+    (a ROS 1 connection's msgdef, a ROS 2 bag's or an MCAP schema's ros2msg text): what its
+    messages were written with, whatever rosbags' stores hold. `fallback` if it carries none."""
+    types: dict[str, Any] = {}
+    for msgtype, text in definitions:
+        types |= get_types_from_msg(text, msgtype)
+    if not types and fallback is not None:
+        return fallback
+    typestore = get_typestore(Stores.EMPTY)
+    typestore.register(types)
+    return typestore

@@ -218,3 +218,44 @@ def test_a_broken_log_is_learned_from_only_with_a_warning_or_refused_by_the_cli(
     assert run.stderr.strip().splitlines() == [
         f"{every}: too little usable range data: 0 of 40 messages on /scan pass the checks (40 with range_min > range_max)"
     ]
+
+
+# --------------------------------------------------------------------------- damaged MCAP chunks
+
+
+def chunked_recording(path: Path) -> tuple[Path, list]:
+    """A plain MCAP of several 1 MiB chunks (6000 steps, 361-beam scans), and its chunk indexes."""
+    from mcap.reader import SeekingReader
+
+    write_recording(path, "mcap", steps=6000, beams=361)
+    with path.open("rb") as f:
+        indexes = sorted(SeekingReader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    assert len(indexes) >= 3
+    return path, indexes
+
+
+def records_length_offset(index) -> int:
+    """Where a chunk's records length (uint64) sits: after opcode, length, 3 uint64, crc, compression."""
+    return index.chunk_start_offset + 1 + 8 + 8 * 3 + 4 + 4 + len(index.compression)
+
+
+@pytest.mark.parametrize("damage", ["records length of 100 MB", "garbage data"])
+def test_one_damaged_chunk_loses_only_its_messages(tmp_path: Path, damage: str) -> None:
+    whole, indexes = chunked_recording(tmp_path / "whole.mcap")
+    complete = ingest_log(whole, tmp_path / "out")
+    data = bytearray(whole.read_bytes())
+    bad = indexes[1]
+    if damage.startswith("records"):
+        at = records_length_offset(bad)
+        data[at : at + 8] = (100 << 20).to_bytes(8, "little")
+    else:
+        start = records_length_offset(bad) + 8
+        data[start : start + 64] = bytes(range(64))
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    result = ingest_log(damaged, tmp_path / "out")
+    lost = complete.rows["odometry"] - result.rows["odometry"]
+    assert 0 < lost < complete.rows["odometry"] / 2  # one chunk of several
+    assert any(f"damaged.mcap: 1 damaged chunk(s) skipped, their messages lost: at byte {bad.chunk_start_offset}" in w for w in result.warnings)
+    after = read_table("odometry", result.directory / "odometry.parquet").column("t_ns").to_numpy()
+    assert after.max() == read_table("odometry", complete.directory / "odometry.parquet").column("t_ns").to_numpy().max()
