@@ -114,6 +114,20 @@ def _sonar_rays(batch: pa.RecordBatch, mounts: dict, first_id: int) -> RayBatch:
     )
 
 
+BATCH_RAYS = 1 << 20
+"""Rays a batch at most (a ray takes about 80 bytes while a batch is converted)."""
+
+
+def _batch_rows(table: pq.ParquetFile) -> int:
+    """BATCH_ROWS, or fewer when the scans are wide: BATCH_RAYS rays a batch on average."""
+    meta = table.metadata
+    leaf = next((k for k in range(meta.num_columns) if meta.schema.column(k).path.startswith("ranges_m.")), None)
+    if leaf is None or not meta.num_rows:
+        return BATCH_ROWS
+    beams = sum(meta.row_group(g).column(leaf).num_values for g in range(meta.num_row_groups))
+    return max(1, min(BATCH_ROWS, BATCH_RAYS * meta.num_rows // max(beams, 1)))
+
+
 def ray_batches(log_dir: Path) -> Callable[[], Iterator[RayBatch]]:
     """A function returning a fresh stream of the log's rays (laser if any, else sonar)."""
     mounts = _mounts(log_dir)
@@ -127,7 +141,8 @@ def ray_batches(log_dir: Path) -> Callable[[], Iterator[RayBatch]]:
 
     def stream() -> Iterator[RayBatch]:
         first = 0
-        for batch in pq.ParquetFile(path).iter_batches(batch_size=BATCH_ROWS):
+        table = pq.ParquetFile(path)
+        for batch in table.iter_batches(batch_size=_batch_rows(table)):
             rays = convert(batch, mounts, first)
             first += batch.num_rows
             yield rays

@@ -13,7 +13,8 @@ from pathlib import Path
 import pyarrow as pa
 
 from pipeline.errors import ReportsError
-from pipeline.learn.grow_bw import LearnResult, LearnSettings, learn
+from pipeline.learn.estep import DEFAULT_MEMORY_MB, plan_e_step
+from pipeline.learn.grow_bw import LearnResult, LearnSettings, fixed_bounds, initial_bounds, learn
 from pipeline.hashing import digest_strings, file_digest
 from pipeline.learn.inference import model_arrays, unexplained_steps
 from pipeline.learn.posteriors import posteriors_table
@@ -29,7 +30,8 @@ from pipeline.results.learned import (
     sensor_model_table,
 )
 from pipeline.tables import atomic_write_text, make_table, table_schema, write_table
-from pipeline.model.topomap import load_map
+from pipeline.model.pomdp import estimate_pomdp_size, require_fits
+from pipeline.model.topomap import TopoMap, load_map
 from pipeline.model.traces import Trace, read_reports
 from stages.discretise import discretise_if_needed
 from stages.ingest import ingest_log
@@ -167,6 +169,21 @@ def usage_table(
     return make_table("usage", rows)
 
 
+SHORTEST_LOG_STEPS = 600
+"""Steps of the shortest log worth learning from (about 10 minutes of driving): what a
+budget must hold before any log is read."""
+
+
+def check_memory_before_work(topomap: TopoMap, settings: LearnSettings) -> None:
+    """ModelError, before ingest and discretising, if the memory budget cannot hold the
+    first model (compiled, then its E-step over SHORTEST_LOG_STEPS steps)."""
+    growing = settings.algorithm == "grow-bw"
+    bounds = initial_bounds(topomap, settings) if growing else fixed_bounds(topomap, settings)
+    size = estimate_pomdp_size(topomap, bounds, settings.corridor_model)
+    require_fits(size, settings.memory_mb or DEFAULT_MEMORY_MB, topomap.source)
+    plan_e_step(size.n_states, size.n_transitions, SHORTEST_LOG_STEPS, settings.memory_mb, settings.workers, settings.e_step)
+
+
 def learn_inputs(
     inputs: Sequence[Path],
     map_path: Path,
@@ -178,7 +195,9 @@ def learn_inputs(
 ) -> LearnOutcome:
     """Learn from any mix of logs and reports tables: logs are ingested into
     `out_dir/logs/` and discretised first, each stage skipped when its input is unchanged."""
-    load_map(map_path)  # a bad map fails before any log is read
+    topomap = load_map(map_path)  # a bad map fails before any log is read
+    if any(not (p.is_file() and p.suffix == ".parquet") for p in inputs):
+        check_memory_before_work(topomap, settings)  # and a budget that cannot hold it
     reports, warnings = [], []
     for path in inputs:
         if path.is_file() and path.suffix == ".parquet":

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.learn.baum_welch import BaumWelchResult, baum_welch
-from pipeline.learn.estep import EStepPlan, plan_e_step
+from pipeline.learn.estep import DEFAULT_MEMORY_MB, EStepPlan, plan_e_step
 from pipeline.model.params import (
     LengthBounds,
     ModelParams,
@@ -43,7 +43,7 @@ from pipeline.model.params import (
     sketch_lengths,
     uniform_lengths,
 )
-from pipeline.model.pomdp import Pomdp, compile_pomdp
+from pipeline.model.pomdp import Pomdp, compile_pomdp, estimate_pomdp_size, require_fits
 from pipeline.settings import GrowSettings, LearnSettings
 from pipeline.model.topomap import LengthGroup, TopoMap
 from pipeline.model.traces import Trace
@@ -324,6 +324,8 @@ def learn(
     params = initial_params(topomap, bounds, settings)
     rounds: list[RoundRecord] = []
     for round_no in range(1, settings.grow.max_rounds + 1):
+        size = estimate_pomdp_size(topomap, bounds, settings.corridor_model)
+        require_fits(size, settings.memory_mb or DEFAULT_MEMORY_MB, topomap.source)
         pomdp = compile_pomdp(topomap, bounds, q=settings.grow.q, corridor_model=settings.corridor_model)
         plan = plan_e_step(
             pomdp.n_states,

@@ -192,6 +192,11 @@ class ColumnBuilder:
     def rows(self) -> int:
         return len(self._t_ns)
 
+    @property
+    def values(self) -> int:
+        """Values pending in list fields (a laser's beams), which a batch bounds too."""
+        return 0
+
     def add(self, topic: str, t_ns: int, row: Row) -> int:
         """One message's row; returns how many rows are pending."""
         raise NotImplementedError
@@ -243,10 +248,16 @@ class _LaserColumns(ColumnBuilder):
     def __init__(self) -> None:
         super().__init__()
         self._ranges: list[Any] = []
+        self._beams = 0
+
+    @property
+    def values(self) -> int:
+        return self._beams
 
     def add(self, topic: str, t_ns: int, row: Row) -> int:
         self._floats.extend(row[2:6])
         self._ranges.append(row[6])
+        self._beams += len(row[6])
         self._strings[0].append(row[1])
         self._topics.append(topic)
         self._t_ns.append(t_ns)
@@ -255,6 +266,7 @@ class _LaserColumns(ColumnBuilder):
     def _take_more(self) -> dict[str, pa.Array]:
         ranges = _float32_lists(self._ranges)
         self._ranges.clear()
+        self._beams = 0
         return {"ranges_m": ranges}
 
 

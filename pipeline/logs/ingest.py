@@ -39,6 +39,9 @@ __all__ = ["LogTables", "hash_array", "log_id_of", "log_tables", "write_log_tabl
 
 _BATCH_ROWS = {"odometry": 16384, "scans": 2048, "ranges": 16384}
 """Rows a batch and a row group: about 1 MB of odometry or sonar, 1.5 MB of a 181-beam laser."""
+_BATCH_VALUES = 1 << 20
+"""Beams a batch and a row group at most (4 MB): wide scans come in fewer rows, so memory
+follows the log's bytes, not its message count."""
 _PROGRESS_EVERY = 50_000
 
 ProgressCallback = Callable[[str], None]
@@ -151,7 +154,7 @@ def _stream_tables(log: LogReader, tmp: Path, progress: ProgressCallback) -> tup
     seen = _Collected()
     reported = 0
     try:
-        for item in log.columns({t: _BATCH_ROWS[n] for t, n in _TABLE_OF_TYPE.items()}):
+        for item in log.columns({t: _BATCH_ROWS[n] for t, n in _TABLE_OF_TYPE.items()}, _BATCH_VALUES):
             _add(streams, seen, item)
             if log.messages_read // _PROGRESS_EVERY > reported:
                 reported = log.messages_read // _PROGRESS_EVERY

@@ -293,11 +293,13 @@ class LogReader:
         for topic, msgtype, t_ns, row in self._rows():
             yield LogMessage(topic, t_ns, record_of(msgtype, row))
 
-    def columns(self, batch_rows: Mapping[str, int]) -> Iterator[RecordColumns | LogMessage]:
+    def columns(self, batch_rows: Mapping[str, int], batch_values: int = 1 << 22) -> Iterator[RecordColumns | LogMessage]:
         """The records of `messages()` as columns: the odometry, laser or sonar records of
         one type come as a `RecordColumns` of `batch_rows[type]` rows (message type ->
-        rows) as soon as that many are read, the rest at the end; static transforms, few,
-        come as `LogMessage`s. Each type's rows are in time order."""
+        rows) as soon as that many are read, or as soon as their list fields hold
+        `batch_values` values (a scan of 200,000 beams is 800 kB: memory follows the bytes,
+        not the messages), the rest at the end; static transforms, few, come as
+        `LogMessage`s. Each type's rows are in time order."""
         kinds = set(self.selection.kinds().values())
         builders = {t: column_builder(t) for t in COLUMN_KINDS if t in kinds}
         limits = {t: max(1, int(batch_rows[t])) for t in builders}
@@ -305,7 +307,7 @@ class LogReader:
             builder = builders.get(msgtype)
             if builder is None:
                 yield LogMessage(topic, t_ns, record_of(msgtype, row))
-            elif builder.add(topic, t_ns, row) >= limits[msgtype]:
+            elif builder.add(topic, t_ns, row) >= limits[msgtype] or builder.values >= batch_values:
                 yield builder.take()
         for builder in builders.values():
             if builder.rows:

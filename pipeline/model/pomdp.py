@@ -46,6 +46,7 @@ from pipeline.model.params import (
     ModelParams,
     SensorClass,
 )
+from pipeline.errors import ModelError
 from pipeline.model.topomap import Corridor, Heading, TopoMap
 
 __all__ = [
@@ -57,6 +58,9 @@ __all__ = [
     "lengths_from_hazards",
     "N_COMBOS",
     "CORRIDOR_MODELS",
+    "PomdpSize",
+    "estimate_pomdp_size",
+    "require_fits",
 ]
 
 N_COMBOS = N_CLASSES**3
@@ -355,6 +359,56 @@ def _linear_chain(
         move = _Move(cell(position), towards_from, cell(position - 1))
         moves += _looping(move, q) if b.open_ended and position == b.lmax - 1 else [move]
     return moves
+
+
+COMPILE_BYTES_PER_TRANSITION = 160
+"""Peak memory of `compile_pomdp`, per transition: its moves as Python tuples, the COO
+arrays and their sort (measured: 158 bytes on hallways of 100 and 400 corridors)."""
+
+
+@dataclass(frozen=True)
+class PomdpSize:
+    """What `compile_pomdp` would build, counted without building it."""
+
+    n_states: int
+    n_transitions: int
+
+    @property
+    def compile_bytes(self) -> int:
+        return COMPILE_BYTES_PER_TRANSITION * self.n_transitions
+
+
+def estimate_pomdp_size(
+    topomap: TopoMap, bounds: Mapping[str, LengthBounds], corridor_model: str = "parallel"
+) -> PomdpSize:
+    """States and transitions of the compiled model, by counting (linear in the corridors):
+    4 headings a location; 3 actions x 4 outcomes of turns a state, 4 outcomes a move."""
+    locations = len(topomap.nodes)
+    moves = 0
+    for name in topomap.corridors:
+        b = bounds[topomap.group_of(name).name]
+        loops = 1 if b.open_ended else 0
+        if corridor_model == "linear":
+            locations += b.lmax - 1
+            moves += (b.lmin - 1) + 2 * (b.lmax - b.lmin) + 1 + loops  # towards `to`
+            moves += b.n_chains + (b.lmax - 1) + loops  # towards `from`
+        else:
+            cells = (b.lmin + b.lmax) * b.n_chains // 2 - b.n_chains  # sum of l - 1
+            locations += cells
+            moves += 2 * b.n_chains + 2 * cells + 2 * loops
+    n_states = 4 * locations
+    return PomdpSize(n_states, 2 * N_OUTCOMES * n_states + N_OUTCOMES * moves)
+
+
+def require_fits(size: PomdpSize, memory_mb: float, source: str = "the map") -> None:
+    """ModelError, with the figures, if compiling a model of `size` needs more than `memory_mb`."""
+    if size.compile_bytes > memory_mb * 2**20:
+        msg = (
+            f"{source}: its model would have {size.n_states:,} states and {size.n_transitions:,} transitions; "
+            f"compiling it needs about {size.compile_bytes / 2**20:,.0f} MiB, more than --memory-mb {memory_mb:g} "
+            "(give more memory, a --max-m cap, or tighter min_m/max_m in the map)"
+        )
+        raise ModelError(msg)
 
 
 def compile_pomdp(

@@ -259,3 +259,21 @@ def test_one_damaged_chunk_loses_only_its_messages(tmp_path: Path, damage: str) 
     assert any(f"damaged.mcap: 1 damaged chunk(s) skipped, their messages lost: at byte {bad.chunk_start_offset}" in w for w in result.warnings)
     after = read_table("odometry", result.directory / "odometry.parquet").column("t_ns").to_numpy()
     assert after.max() == read_table("odometry", complete.directory / "odometry.parquet").column("t_ns").to_numpy().max()
+
+
+# --------------------------------------------------------------------------- wide scans
+
+
+def test_scans_of_200000_beams_come_in_batches_bounded_by_their_beams(tmp_path: Path) -> None:
+    """Memory follows the bytes: a row group (and a batch read back) holds about 2**20
+    beams whatever the number of scans, not 2048 scans of 800 kB each."""
+    import pyarrow.parquet as pq
+
+    from stages.discretise import _batch_rows
+
+    wide = drive(tmp_path / "wide.mcap", steps=100, scan=lambda i, f: {**f, "ranges_m": np.full(200_000, 2.0), "angle_increment_rad": 1e-5})
+    result = ingest_log(wide, tmp_path / "out")
+    scans = pq.ParquetFile(result.directory / "scans.parquet")
+    assert scans.metadata.num_rows == 20
+    assert max(scans.metadata.row_group(g).num_rows for g in range(scans.metadata.num_row_groups)) <= 6
+    assert _batch_rows(scans) == (1 << 20) // 200_000

@@ -144,3 +144,31 @@ def test_every_defined_row_is_a_distribution(lengths, extra, open_ended, seed, m
     np.testing.assert_allclose(np.asarray(sums)[defined], 1.0, rtol=1e-12)
     assert (pomdp.transitions.dst < pomdp.n_states).all()
     assert EXPECTED_SIZE[model](topomap, bounds) == (pomdp.n_states, pomdp.n_transitions)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    lengths=st.lists(st.integers(1, 6), min_size=1, max_size=4),
+    extra=st.integers(0, 5),
+    open_ended=st.booleans(),
+    model=st.sampled_from(CORRIDOR_MODELS),
+)
+def test_the_size_estimate_is_the_compiled_size(lengths, extra, open_ended, model):
+    """`estimate_pomdp_size` counts what `compile_pomdp` builds, without building it."""
+    from pipeline.model.pomdp import estimate_pomdp_size
+
+    topomap = tiny_map(tuple(lengths))
+    bounds = {f"c{i}": LengthBounds(lmin, max(lmin + extra, 2 if open_ended else lmin), open_ended) for i, lmin in enumerate(lengths)}
+    pomdp = compile_pomdp(topomap, bounds, corridor_model=model)
+    size = estimate_pomdp_size(topomap, bounds, model)
+    assert (size.n_states, size.n_transitions) == (pomdp.n_states, pomdp.n_transitions)
+
+
+def test_a_model_too_big_for_the_budget_is_refused_with_its_figures(koenig96):
+    from pipeline.errors import ModelError
+    from pipeline.model.pomdp import estimate_pomdp_size, require_fits
+
+    size = estimate_pomdp_size(koenig96, {g.name: LengthBounds(2, 14) for g in koenig96.groups})
+    require_fits(size, 2048)
+    with pytest.raises(ModelError, match=r"map\.yaml: its model would have 7,712 states and 79,336 transitions; compiling it needs about 12 MiB, more than --memory-mb 10"):
+        require_fits(size, 10, "map.yaml")
