@@ -119,15 +119,15 @@ def damaged_copy(
             stamp_ns = stamp(counts["any"], t_ns) if stamp else t_ns
             counts["any"] += 1
             if isinstance(record, OdometrySample):
-                r = odometry(counts["odometry"], record) if odometry else record
+                o = odometry(counts["odometry"], record) if odometry else record
                 counts["odometry"] += 1
-                out.odometry(t_ns, r.x_m, r.y_m, r.yaw_rad, r.vx_mps, r.wz_radps, topic, r.frame_id,
-                             r.child_frame_id, stamp_ns=stamp_ns)
+                out.odometry(t_ns, o.x_m, o.y_m, o.yaw_rad, o.vx_mps, o.wz_radps, topic, o.frame_id,
+                             o.child_frame_id, stamp_ns=stamp_ns)
             elif isinstance(record, LaserScanRecord):
-                r = scan(counts["scan"], record) if scan else record
+                s = scan(counts["scan"], record) if scan else record
                 counts["scan"] += 1
-                out.laser_scan(t_ns, r.ranges_m, r.angle_min_rad, r.angle_increment_rad, r.range_min_m,
-                               r.range_max_m, topic, r.frame_id, stamp_ns=stamp_ns)
+                out.laser_scan(t_ns, s.ranges_m, s.angle_min_rad, s.angle_increment_rad, s.range_min_m,
+                               s.range_max_m, topic, s.frame_id, stamp_ns=stamp_ns)
             elif isinstance(record, StaticTransforms):
                 transforms = [(t.parent_frame, t.child_frame, t.x_m, t.y_m, t.yaw_rad) for t in record.transforms]
                 out.static_transforms(t_ns, transforms, topic)
@@ -244,7 +244,7 @@ CASES: tuple[Case, ...] = (
     Case("negative", "every beam negative", _learn_damaged("negative", scan=lambda i, r: replace(r, ranges_m=-np.abs(r.ranges_m)))),
     Case("half-broken", "every other scan without beams", _learn_damaged("half-broken", scan=lambda i, r: replace(r, ranges_m=np.zeros(0, np.float32)) if i % 2 else r)),
     Case("stamps-equal", "every header stamp the same", _learn_damaged("stamps-equal", stamp=lambda i, t: 1_000_000_000)),
-    Case("stamps-backwards", "header stamps running backwards", _learn_damaged("stamps-backwards", stamp=lambda i, t: 10**13 - t)),
+    Case("stamps-backwards", "header stamps running backwards", _learn_damaged("stamps-backwards", stamp=lambda i, t: 3_400_000_000 * 10**9 - t)),
     Case("odometry-inf", "inf in odometry positions (every 50th)", _learn_damaged("odometry-inf", odometry=lambda i, r: replace(r, x_m=math.inf) if i % 50 == 7 else r)),
     Case("odometry-nan", "NaN odometry positions (every 50th)", _learn_damaged("odometry-nan", odometry=lambda i, r: replace(r, y_m=math.nan) if i % 50 == 7 else r)),
     Case("quaternion-nan", "NaN quaternions (every 50th)", _learn_damaged("quaternion-nan", odometry=lambda i, r: replace(r, yaw_rad=math.nan) if i % 50 == 7 else r)),

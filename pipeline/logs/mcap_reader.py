@@ -83,7 +83,8 @@ def _chunk_records(f: BinaryIO, index: ChunkIndex) -> list[Any]:
     if len(data) < min(index.chunk_length, 9):
         msg = "the file ends inside it"
         raise EOFError(msg)
-    chunk = Chunk.read(ReadDataStream(_StrictStream(io.BytesIO(data[9:]))))  # past opcode and length
+    stream = ReadDataStream(_StrictStream(io.BytesIO(data[9:])))  # type: ignore[arg-type]  # past opcode and length
+    chunk = Chunk.read(stream)
     if chunk.uncompressed_size > _RECORD_LIMIT:  # zstd would allocate what it claims
         msg = f"it claims {chunk.uncompressed_size} bytes uncompressed"
         raise ValueError(msg)

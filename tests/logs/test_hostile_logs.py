@@ -66,14 +66,14 @@ def test_a_fifo_inside_a_bag_directory_is_refused_and_never_hashed(tmp_path: Pat
 
 
 def test_leftovers_of_a_killed_ingest_are_removed_by_the_next_run(tmp_path: Path) -> None:
-    log = write_recording(tmp_path / "run.mcap", "mcap", steps=4000)
+    log = write_recording(tmp_path / "run.mcap", "mcap", steps=8000)  # a second to read
     out = tmp_path / "logs"
     script = "import sys; from stages.ingest import ingest_log; ingest_log(sys.argv[1], sys.argv[2])"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     child = subprocess.Popen([sys.executable, "-c", script, str(log), str(out)], env=env)
     try:
         started = time.monotonic()
-        while not list(out.glob(".ingest-*.tmp/*.parquet")) and time.monotonic() - started < 60:
+        while not list(out.glob(".ingest-*.tmp/.in-use")) and time.monotonic() - started < 60:
             time.sleep(0.005)
         child.kill()
     finally:
