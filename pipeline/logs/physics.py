@@ -73,8 +73,12 @@ def _laser_problem(row: _Row) -> str | None:
         return "range_min below 0"
     if range_min > range_max:
         return "range_min > range_max"
+    n = len(ranges)
+    for k in (n // 2, n // 4, (3 * n) // 4):  # one beam in range will do: most scans show it here
+        if range_min <= ranges[k] <= range_max:
+            return None
     beams = np.asarray(ranges)
-    if not np.any((beams >= range_min) & (beams <= range_max)):
+    if not np.count_nonzero((beams >= range_min) & (beams <= range_max)):
         return "no beam within [range_min, range_max] (all NaN, inf, negative or out of limits)"
     return None
 
@@ -118,7 +122,8 @@ class Physics:
     @staticmethod
     def _problem(msgtype: str, row: _Row) -> str | None:
         if msgtype == ODOMETRY:
-            if not all(map(math.isfinite, row[1:6])):
+            # a sum of finite numbers is finite; an infinity or a NaN among them makes it not
+            if not math.isfinite(row[1] + row[2] + row[3] + row[4] + row[5]):
                 return "a position, quaternion or velocity that is not finite"
             return None
         if msgtype == LASER_SCAN:
@@ -129,16 +134,19 @@ class Physics:
 
     def _continued(self, topic: str, t_ns: int, row: _Row) -> _Row:
         """The odometry row on the path so far: a jump is taken out of it and all after it."""
-        state = self._odometry.setdefault(topic, _Odometry())
+        state = self._odometry.get(topic)
+        if state is None:
+            state = self._odometry[topic] = _Odometry()
         x_m, y_m = row[1] + state.shift_x_m, row[2] + state.shift_y_m
-        if not math.isnan(state.x_m):
-            step_m = math.hypot(x_m - state.x_m, y_m - state.y_m)
-            if step_m > MAX_SPEED_MPS * (t_ns - state.t_ns) * 1e-9 + JUMP_SLACK_M:
-                state.shift_x_m += state.x_m - x_m
-                state.shift_y_m += state.y_m - y_m
-                x_m, y_m = state.x_m, state.y_m
-                state.jumps += 1
-                state.largest_m = max(state.largest_m, step_m)
+        dx, dy = x_m - state.x_m, y_m - state.y_m  # NaN before the first sample: no jump
+        allowed_m = MAX_SPEED_MPS * (t_ns - state.t_ns) * 1e-9 + JUMP_SLACK_M
+        if dx * dx + dy * dy > allowed_m * allowed_m:
+            step_m = math.hypot(dx, dy)
+            state.shift_x_m -= dx
+            state.shift_y_m -= dy
+            x_m, y_m = state.x_m, state.y_m
+            state.jumps += 1
+            state.largest_m = max(state.largest_m, step_m)
         state.t_ns, state.x_m, state.y_m = t_ns, x_m, y_m
         if state.shift_x_m or state.shift_y_m:
             return (row[0], x_m, y_m, *row[3:])
