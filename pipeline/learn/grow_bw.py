@@ -38,7 +38,7 @@ import numpy as np
 
 from pipeline.learn.baum_welch import BaumWelchProblem, SufficientStats
 from pipeline.learn.em import EMFit, EMProblem, run_em
-from pipeline.learn.estep import EStepPlan, plan_e_step
+from pipeline.learn.estep import DEFAULT_MEMORY_MB, EStepPlan, plan_e_step
 from pipeline.learn.ranges import (
     fixed_bounds,
     grow_bounds,
@@ -52,7 +52,7 @@ from pipeline.learn.ranges import (
     top_mass,
 )
 from pipeline.model.params import LengthBounds, ModelParams
-from pipeline.model.pomdp import Pomdp, compile_pomdp
+from pipeline.model.pomdp import Pomdp, compile_pomdp, estimate_pomdp_size, require_fits
 from pipeline.model.topomap import TopoMap
 from pipeline.model.traces import Trace
 from pipeline.settings import GrowSettings, LearnSettings
@@ -223,6 +223,8 @@ def grow_rounds(
     q = settings.grow.q if q is None else q
     rounds: list[RoundRecord] = []
     for round_no in range(1, settings.grow.max_rounds + 1):
+        size = estimate_pomdp_size(topomap, bounds, settings.corridor_model)
+        require_fits(size, settings.memory_mb or DEFAULT_MEMORY_MB, topomap.source)
         pomdp = compile_pomdp(topomap, bounds, q=q, corridor_model=settings.corridor_model)
         plan = plan_e_step(
             pomdp.n_states, pomdp.n_transitions, longest, settings.memory_mb, settings.workers, settings.e_step

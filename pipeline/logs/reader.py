@@ -47,6 +47,7 @@ from typing import Any
 
 from pipeline.errors import LogError
 from pipeline.logs.containers import detect_container, open_source
+from pipeline.logs.physics import Physics
 from pipeline.logs.convert import COLUMN_KINDS, RecordColumns, Row, column_builder, record_of, row_of
 from pipeline.logs.source import Notes, RawMessage, Source, one_line
 from pipeline.logs.types import (
@@ -292,11 +293,13 @@ class LogReader:
         for topic, msgtype, t_ns, row in self._rows():
             yield LogMessage(topic, t_ns, record_of(msgtype, row))
 
-    def columns(self, batch_rows: Mapping[str, int]) -> Iterator[RecordColumns | LogMessage]:
+    def columns(self, batch_rows: Mapping[str, int], batch_values: int = 1 << 22) -> Iterator[RecordColumns | LogMessage]:
         """The records of `messages()` as columns: the odometry, laser or sonar records of
         one type come as a `RecordColumns` of `batch_rows[type]` rows (message type ->
-        rows) as soon as that many are read, the rest at the end; static transforms, few,
-        come as `LogMessage`s. Each type's rows are in time order."""
+        rows) as soon as that many are read, or as soon as their list fields hold
+        `batch_values` values (a scan of 200,000 beams is 800 kB: memory follows the bytes,
+        not the messages), the rest at the end; static transforms, few, come as
+        `LogMessage`s. Each type's rows are in time order."""
         kinds = set(self.selection.kinds().values())
         builders = {t: column_builder(t) for t in COLUMN_KINDS if t in kinds}
         limits = {t: max(1, int(batch_rows[t])) for t in builders}
@@ -304,22 +307,23 @@ class LogReader:
             builder = builders.get(msgtype)
             if builder is None:
                 yield LogMessage(topic, t_ns, record_of(msgtype, row))
-            elif builder.add(topic, t_ns, row) >= limits[msgtype]:
+            elif builder.add(topic, t_ns, row) >= limits[msgtype] or builder.values >= batch_values:
                 yield builder.take()
         for builder in builders.values():
             if builder.rows:
                 yield builder.take()
 
     def _rows(self) -> Iterator[tuple[str, str, int, Row]]:
-        """(topic, message type, t_ns, row) of each selected message that reads, in time
-        order; counts those that do not and the stamps that go back, for `warnings`.
+        """(topic, message type, t_ns, row) of each selected message that reads and passes
+        the checks of `pipeline.logs.physics`, in time order; counts those that do not, for
+        `warnings`, and raises LogError at the end if too few passed.
 
         A row is read straight from the bytes where the source has a fast reader and it
         accepts them, else from the message the library decodes."""
         kinds = self.selection.kinds()
         failed = Counter[str]()
-        backwards = Counter[str]()
-        last: dict[str, int] = {}
+        physics = Physics(self.path, kinds)
+        check = physics.check
         for topic, log_time_ns, data, decode, fast in _tie_sorted(self._source.messages(kinds)):
             msgtype = kinds[topic]
             row = fast(data) if fast is not None else None
@@ -331,13 +335,14 @@ class LogReader:
                     continue
                 row = row_of(msgtype, msg)
             t_ns = row[0] or log_time_ns
-            if t_ns < last.get(topic, t_ns):
-                backwards[topic] += 1
-            last[topic] = t_ns
+            row = check(topic, msgtype, t_ns, row)
+            if row is None:
+                continue
             self.messages_read += 1
             yield topic, msgtype, t_ns, row
         self._notes.warnings.extend(f"{n} messages on {t} could not be decoded, skipped" for t, n in failed.items())
-        self._notes.warnings.extend(f"{n} stamps on {t} go back in time" for t, n in backwards.items())
+        self._notes.warnings.extend(physics.warnings())
+        physics.refuse_if_too_little()
 
     def close(self) -> None:
         """Close the underlying files."""
