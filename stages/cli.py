@@ -73,14 +73,21 @@ CatalogOption = Annotated[
 ]
 
 
-def register(catalog: Path, run_dir: Path) -> None:
-    """Register a run in the catalog; a busy or broken catalog is a warning, not a failure."""
-    from pipeline.results.catalog import register_runs
+def register(catalog: Path, run_dir: Path) -> str:
+    """Register a run in the catalog (waiting for another process's lock, with a message);
+    when it stays busy, queue the run for the next command that uses the catalog. A line
+    saying where the run went."""
+    from pipeline.results.catalog import CatalogBusy, queue_runs, register_runs, resolve_catalog
 
+    catalog = resolve_catalog(catalog)
     try:
-        register_runs(catalog, [run_dir])
-    except GrowbwError as err:
-        typer.echo(f"warning: the run was not registered: {err}", err=True)
+        register_runs(catalog, [run_dir], say=lambda line: typer.echo(line, err=True))
+    except CatalogBusy as err:
+        queue = queue_runs(catalog, [run_dir])
+        typer.echo(f"warning: {err}; the run is queued in {queue} and will be registered by the next "
+                   "growbw command on this catalog", err=True)
+        return f"queued for the catalog {catalog}"
+    return f"registered in the catalog {catalog}"
 
 
 TopicOption = Annotated[
@@ -114,8 +121,8 @@ def parse_topics(values: list[str] | None) -> dict[str, str | list[str]] | None:
 @user_errors
 def learn(
     inputs: Annotated[list[Path], typer.Argument(help="logs (.mcap, .bag, ROS 2 bag directories) or reports tables (.parquet)")],
-    map_path: Annotated[Path, typer.Option("--map", exists=True, dir_okay=False, help="topological map (YAML)")],
     out: Annotated[Path, typer.Option("--out", file_okay=False, help="directory for the learned tables")],
+    map_path: Annotated[Path | None, typer.Option("--map", exists=True, dir_okay=False, help="topological map (YAML); default: a map.yaml beside the first log, else data/raw/map.yaml")] = None,
     algorithm: Annotated[str, typer.Option(help="grow-bw or bw")] = "grow-bw",
     min_m: Annotated[int, typer.Option("--min-m", min=1, help="shortest length of corridors the map leaves open")] = 2,
     max_m: Annotated[int | None, typer.Option("--max-m", min=2, help="cap on growth (grow-bw, default 50) or fixed lmax (bw, default 14)")] = None,
@@ -137,8 +144,11 @@ def learn(
     catalog: CatalogOption = DEFAULT_CATALOG,
 ) -> None:
     """Learn the map's lengths and the robot's models from logs or reports; write the tables into OUT."""
-    from stages.learn import learn_inputs
+    from stages.learn import find_map, learn_inputs, outputs_line
 
+    if map_path is None:
+        map_path, where = find_map(inputs)
+        typer.echo(f"map: {map_path} ({where})", err=True)
     if algorithm not in ("grow-bw", "bw"):
         raise GrowbwError(f"--algorithm: {algorithm!r} is not one of grow-bw, bw")
     if not 0.0 < q < 1.0:
@@ -168,11 +178,13 @@ def learn(
     )
     for warning in outcome.warnings:
         typer.echo(warning, err=True)
-    register(catalog, out)
+    registered = register(catalog, out)
     if outcome.result is None:
         typer.echo(f"{out}: up to date (run {outcome.run_id})")
     else:
         typer.echo(outcome.summary())
+    typer.echo(outputs_line(out))
+    typer.echo(f"run {outcome.run_id} {registered}")
 
 
 @app.command()
@@ -233,7 +245,7 @@ def discretise(
 @app.command()
 @user_errors
 def evaluate(
-    run_dir: Annotated[Path, typer.Argument(exists=True, file_okay=False, help="a learned run's directory")],
+    run_dir: Annotated[Path, typer.Argument(exists=True, file_okay=False, help="a learned run's directory, or a fleet version's")],
     truth: Annotated[Path, typer.Option(exists=True, dir_okay=False, help="truth CSV corridor,length_m")],
     tolerance_m: Annotated[int, typer.Option("--tolerance-m", min=0, help="error allowed before a corridor counts as a mistake")] = 0,
     catalog: CatalogOption = DEFAULT_CATALOG,
@@ -242,7 +254,7 @@ def evaluate(
     from stages.evaluate import evaluate_run
 
     ev = evaluate_run(run_dir, truth, tolerance_m)
-    register(catalog, run_dir)
+    registered = register(catalog, run_dir)
     typer.echo(f"{'corridor':<12} {'group':<20} {'learned':>7} {'true':>5} {'p':>5}")
     for s in ev.scores:
         mark = "  <- mistake" if ev.is_mistake(s) else ""
@@ -252,6 +264,7 @@ def evaluate(
         f"mistakes{within}: {ev.corridor_mistakes} of {len(ev.scores)} corridors, "
         f"{ev.group_mistakes} of {ev.groups} groups; largest error {ev.max_error_m} m"
     )
+    typer.echo(f"report with the score: {run_dir / 'report.html'}; metrics {registered}")
 
 
 @app.command()
@@ -320,14 +333,15 @@ def nightly(
 @app.command()
 @user_errors
 def plot(
-    run_dir: Annotated[Path, typer.Argument(exists=True, file_okay=False, help="a learned run's directory")],
-    truth: Annotated[Path | None, typer.Option(exists=True, dir_okay=False, help="mark mistakes against these lengths")] = None,
+    run_dir: Annotated[Path, typer.Argument(exists=True, file_okay=False, help="a learned run's directory, or a fleet version's")],
+    truth: Annotated[Path | None, typer.Option(exists=True, dir_okay=False, help="mark mistakes against these lengths (default: the truth of the run's evaluation, if any)")] = None,
+    tolerance_m: Annotated[int | None, typer.Option("--tolerance-m", min=0, help="error allowed before a corridor is marked (default: the evaluation's, else 0)")] = None,
 ) -> None:
     """Draw a run: its map to the learned scale, length distributions, GROW-BW's bounds and
     belief entropy (PNG and SVG in DIR/plots/), and write DIR/report.html."""
-    from stages.report import report_run
+    from stages.report import plot_run
 
-    for path in report_run(run_dir, None, truth):
+    for path in plot_run(run_dir, truth, tolerance_m):
         typer.echo(path)
 
 
@@ -335,12 +349,22 @@ def plot(
 @user_errors
 def query(
     run_dir: Annotated[Path, typer.Argument(exists=True, help="a run's directory, a tree of runs, or a catalog file")],
-    sql: Annotated[str, typer.Argument(help="SQL over views named after the tables")],
+    sql: Annotated[str | None, typer.Argument(help="SQL over views named after the tables; none: read statements from standard input (interactive on a terminal)")] = None,
 ) -> None:
-    """Run DuckDB SQL over the Parquet tables below a directory (or a catalog's views)."""
-    from pipeline.results.catalog import query_directory
+    """Run DuckDB SQL over the Parquet tables below a directory (or a catalog's views);
+    without SQL, an interactive session: statements ending in ';', .tables, .quit."""
+    from pipeline.results.catalog import incomplete_runs, query_directory
 
-    typer.echo(query_directory(run_dir, sql))
+    say = lambda line: typer.echo(line, err=True)  # noqa: E731
+    if run_dir.is_dir():
+        for where in incomplete_runs(run_dir):
+            say(f"warning: {where}: not a complete run (no run_id stamp: an interrupted learn?); its tables are left out")
+    if sql is not None:
+        typer.echo(query_directory(run_dir, sql, say=say))
+        return
+    from stages.shell import query_shell
+
+    query_shell(run_dir, sys.stdin, typer.echo, say)
 
 
 def main() -> None:

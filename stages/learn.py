@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from pipeline.errors import ReportsError
+from pipeline.errors import MapError, ReportsError
 from pipeline.learn.grow_bw import LearnResult, LearnSettings, learn
 from pipeline.hashing import digest_strings, file_digest
 from pipeline.learn.inference import model_arrays, unexplained_steps
@@ -28,14 +28,15 @@ from pipeline.results.learned import (
     runs_table,
     sensor_model_table,
 )
-from pipeline.tables import atomic_write_text, make_table, table_schema, write_table
+from pipeline.results.rundir import STAMP, read_stamp, write_stamp
+from pipeline.tables import make_table, table_schema, write_table
 from pipeline.model.topomap import load_map
 from pipeline.model.traces import Trace, read_reports
 from stages.discretise import discretise_if_needed
 from stages.ingest import ingest_log
 from stages.report import report_run
 
-__all__ = ["LEARNED_TABLES", "LearnOutcome", "run_id_for", "learn_reports", "learn_inputs"]
+__all__ = ["LEARNED_TABLES", "LearnOutcome", "run_id_for", "learn_reports", "learn_inputs", "find_map", "outputs_line"]
 
 LEARNED_TABLES = (
     "corridors", "corridor_lengths", "sensor_model", "actuator_model", "rounds", "usage",
@@ -87,15 +88,10 @@ def run_id_for(map_path: Path, input_digests: Sequence[str], settings: LearnSett
     return digest_strings([file_digest(map_path), *sorted(input_digests), repr(settings)])[:16]
 
 
-STAMP = "run_id"
-"""Written last into a run's directory: the run whose every output is in place."""
-
-
 def _up_to_date(out_dir: Path, run_id: str) -> bool:
     if not all((out_dir / f"{name}.parquet").exists() for name in LEARNED_TABLES):
         return False
-    stamp = out_dir / STAMP
-    return stamp.exists() and stamp.read_text().strip() == run_id
+    return read_stamp(out_dir) == run_id
 
 
 def learn_reports(
@@ -141,7 +137,7 @@ def learn_reports(
     write_table(runs_table(result, info), out_dir / "runs.parquet")
     report_run(out_dir, result)
     # the stamp last: the directory is complete when it says this run
-    atomic_write_text(out_dir / STAMP, run_id + "\n")
+    write_stamp(out_dir, run_id)
     return LearnOutcome(run_id, out_dir, result, tables["usage"])
 
 
@@ -189,3 +185,29 @@ def learn_inputs(
         reports.append(discretise_if_needed(ingested.directory, ingested.log_id, progress))
     outcome = learn_reports(reports, map_path, out_dir, settings, progress=progress, force=force)
     return replace(outcome, warnings=tuple(warnings))
+
+
+def find_map(inputs: Sequence[Path], fallback: Path = Path("data") / "raw" / "map.yaml") -> tuple[Path, str]:
+    """The map for logs given without `--map`, found as the nightly batch finds a site's: a
+    `map.yaml` beside the first log (for a file inside a ROS 2 bag directory, beside that
+    directory), else `fallback`; and where it was found, for the user."""
+    first = Path(inputs[0])
+    places = [first.parent]
+    if first.is_file() and (first.parent / "metadata.yaml").exists():
+        places.append(first.parent.parent)
+    for place in places:
+        candidate = place / "map.yaml"
+        if candidate.is_file():
+            return candidate, f"found beside {first}"
+    if fallback.is_file():
+        return fallback, f"none beside {first}: the default {fallback}"
+    raise MapError(
+        f"{first}: no map given (--map, or MAP= for make learn) and no map.yaml beside it "
+        f"nor {fallback}"
+    )
+
+
+def outputs_line(out_dir: Path) -> str:
+    """Where a run's outputs are, for the last lines of `learn`."""
+    shown = [n for n in ("report.html", "map.mcap", "model.json", "plots/") if (out_dir / n.rstrip("/")).exists()]
+    return f"outputs in {out_dir}/: {', '.join(shown)} and the tables (*.parquet)"

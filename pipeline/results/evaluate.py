@@ -59,7 +59,7 @@ class Evaluation:
     def mean_abs_error_m(self) -> float:
         return sum(abs(s.error_m) for s in self.scores) / max(1, len(self.scores))
 
-    def metrics_table(self, run_id: str) -> pa.Table:
+    def metrics_table(self, run_id: str, truth_path: str | None = None) -> pa.Table:
         return make_table(
             "metrics",
             {
@@ -71,6 +71,7 @@ class Evaluation:
                 "tolerance_m": [self.tolerance_m],
                 "max_error_m": [self.max_error_m],
                 "mean_abs_error_m": [self.mean_abs_error_m],
+                "truth_path": [truth_path],
             },
         )
 

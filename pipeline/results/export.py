@@ -35,7 +35,7 @@ from pipeline.model.params import (
     Sensor,
     SensorClass,
 )
-from pipeline.results.plots import learned_layout
+from pipeline.results.plots import certainty_colour, learned_layout
 from pipeline.model.pomdp import Pomdp, compile_pomdp
 from pipeline.tables import atomic_write_text
 from pipeline.model.topomap import (
@@ -70,9 +70,15 @@ def _pomdp_validator() -> jsonschema.protocols.Validator:
 
 
 def _colour(probability: float) -> tuple[float, float, float, float]:
-    """Red (unsure) to green (sure)."""
-    p = float(np.clip(probability, 0.0, 1.0))
-    return (1.0 - p, 0.2 + 0.7 * p, 0.2, 1.0)
+    """Red (unsure) to green (sure), as in the report's map picture."""
+    return tuple(float(v) for v in certainty_colour(probability))  # type: ignore[return-value]
+
+
+LENGTH_TEXT = (0.08, 0.40, 0.75, 1.0)
+"""Corridor labels in map.mcap: a mid blue, legible on Foxglove's light and dark themes."""
+NAME_TEXT = (0.55, 0.20, 0.65, 1.0)
+"""Node names: a mid purple, likewise."""
+NODE_COLOUR = (0.45, 0.45, 0.50, 1.0)
 
 
 def write_foxglove_map(path: Path, topomap: TopoMap, corridors: Sequence[Mapping], t_ns: int = 0) -> Path:
@@ -80,16 +86,16 @@ def write_foxglove_map(path: Path, topomap: TopoMap, corridors: Sequence[Mapping
     rows = {r["corridor"]: r for r in corridors}
     xy = learned_layout(topomap, {c: float(rows[c]["learned_length_m"]) for c in topomap.corridors})
     markers = [
-        Marker("nodes", 0, "SPHERE_LIST", tuple(xy[n] for n in topomap.nodes), (0.9, 0.9, 0.9, 1.0), 0.6)
+        Marker("nodes", 0, "SPHERE_LIST", tuple(xy[n] for n in topomap.nodes), NODE_COLOUR, 0.6)
     ]
     for k, (name, c) in enumerate(topomap.corridors.items(), start=1):
         row = rows[name]
         markers.append(Marker("corridors", k, "LINE_LIST", (xy[c.start], xy[c.end]), _colour(row["probability"]), 0.3))
         mid = tuple((a + b) / 2 for a, b in zip(xy[c.start], xy[c.end]))
         label = f"{name} {row['learned_length_m']} m ({row['probability']:.2f})"
-        markers.append(Marker("lengths", k, "TEXT_VIEW_FACING", (mid,), (1.0, 1.0, 1.0, 1.0), 0.6, label))
+        markers.append(Marker("lengths", k, "TEXT_VIEW_FACING", (mid,), LENGTH_TEXT, 0.6, label))
     for k, name in enumerate(topomap.nodes):
-        markers.append(Marker("names", k, "TEXT_VIEW_FACING", ((xy[name][0] + 0.5, xy[name][1] + 0.5),), (0.7, 0.8, 1.0, 1.0), 0.5, name))
+        markers.append(Marker("names", k, "TEXT_VIEW_FACING", ((xy[name][0] + 0.5, xy[name][1] + 0.5),), NAME_TEXT, 0.5, name))
     with LogWriter(path, "mcap") as log:
         log.markers(t_ns, markers)
     return path

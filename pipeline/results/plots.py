@@ -22,6 +22,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.cm import ScalarMappable  # noqa: E402
+from matplotlib.colors import LinearSegmentedColormap, Normalize  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from pipeline.tables import atomic_write_bytes  # noqa: E402
@@ -30,6 +32,8 @@ from pipeline.model.topomap import TopoMap  # noqa: E402
 __all__ = [
     "learned_layout",
     "map_figure",
+    "CERTAINTY",
+    "certainty_colour",
     "lengths_figure",
     "bounds_figure",
     "entropy_figure",
@@ -66,8 +70,37 @@ def learned_layout(topomap: TopoMap, lengths_m: Mapping[str, float]) -> dict[str
     return {n: (float(x[i]), float(y[i])) for n, i in index.items()}
 
 
-def _certainty_colour(probability: float) -> tuple[float, float, float, float]:
-    return plt.get_cmap("RdYlGn")(0.15 + 0.8 * float(np.clip(probability, 0.0, 1.0)))
+CERTAINTY = LinearSegmentedColormap.from_list(
+    "growbw-certainty", ["#c62828", "#e65100", "#827717", "#2e7d32"]
+)
+"""Probability of the learned length: red (unsure) through orange and olive to green (sure),
+every shade dark enough to see on white (no pale yellow in the middle)."""
+
+
+def certainty_colour(probability: float) -> tuple[float, float, float, float]:
+    return CERTAINTY(float(np.clip(probability, 0.0, 1.0)))
+
+
+def _overlaps(box, taken) -> bool:
+    return any(box.overlaps(other) for other in taken)
+
+
+def _place_labels(renderer, labels, taken) -> None:
+    """Move each corridor label to the first spot along its corridor, on either side, where it
+    covers no node name and no label placed before it. `labels`: (text, start xy, end xy,
+    unit normal, offset) per corridor."""
+    for text, (x0, y0), (x1, y1), (nx, ny), offset in labels:
+        box = None
+        for along in (0.5, 0.35, 0.65, 0.2, 0.8):
+            for side in (1.0, -1.0):
+                text.set_position((x0 + along * (x1 - x0) + side * nx * offset, y0 + along * (y1 - y0) + side * ny * offset))
+                box = text.get_window_extent(renderer).expanded(1.04, 1.08)
+                if not _overlaps(box, taken):
+                    break
+            else:
+                continue
+            break
+        taken.append(box)
 
 
 def map_figure(
@@ -75,47 +108,64 @@ def map_figure(
     corridors: Sequence[Mapping],
     truth: Mapping[str, int] | None = None,
     title: str | None = None,
+    tolerance_m: int = 0,
 ) -> Figure:
-    """The map to the learned scale. `corridors`: rows of the `corridors` table."""
+    """The map to the learned scale. `corridors`: rows of the `corridors` table; a corridor
+    is marked a mistake when it is off its `truth` by more than `tolerance_m`."""
     rows = {r["corridor"]: r for r in corridors}
     learned = {name: float(rows[name]["learned_length_m"]) for name in topomap.corridors}
     xy = learned_layout(topomap, learned)
     span = np.ptp(np.array(list(xy.values())), axis=0).max() if xy else 1.0
-    fig, ax = plt.subplots(figsize=(8, 8))
+    fig, ax = plt.subplots(figsize=(9, 8))
+    labels = []
     for name, c in topomap.corridors.items():
         (x0, y0), (x1, y1) = xy[c.start], xy[c.end]
         row = rows[name]
-        line = ax.plot([x0, x1], [y0, y1], color=_certainty_colour(row["probability"]), lw=4, solid_capstyle="round")[0]
+        line = ax.plot([x0, x1], [y0, y1], color=certainty_colour(row["probability"]), lw=4, solid_capstyle="round")[0]
         line.set_gid(f"corridor:{name}")
-        wrong = truth is not None and truth[name] != row["learned_length_m"]
+        wrong = truth is not None and abs(truth[name] - row["learned_length_m"]) > tolerance_m
         label = f"{name} {row['learned_length_m']} m ({row['probability']:.2f})"
         if wrong:
             label += f" true {truth[name]}"
         dx, dy = c.heading.unit
         text = ax.text(
-            (x0 + x1) / 2 - dy * 0.02 * span, (y0 + y1) / 2 + dx * 0.02 * span, label,
-            fontsize=7, ha="center", va="center", rotation=90 if dx == 0 else 0,
-            color="firebrick" if wrong else "black",
+            (x0 + x1) / 2, (y0 + y1) / 2, label, fontsize=7, ha="center", va="center",
+            rotation=90 if dx == 0 else 0, color="firebrick" if wrong else "black",
+            bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.75},
         )
         text.set_gid(f"label:{name}")
+        labels.append((text, (x0, y0), (x1, y1), (-dy, dx), 0.025 * span))
         if wrong:
             mark = ax.plot([(x0 + x1) / 2], [(y0 + y1) / 2], "x", color="firebrick", ms=10, mew=2)[0]
             mark.set_gid(f"mistake:{name}")
+    names = []
     for name, node in topomap.nodes.items():
         x, y = xy[name]
         dot = ax.plot([x], [y], "o", color="black", ms=6)[0]
         dot.set_gid(f"node:{name}")
-        ax.text(x + 0.01 * span, y + 0.01 * span, name, fontsize=7, color="dimgray").set_gid(f"nodelabel:{name}")
+        label = ax.text(x + 0.012 * span, y + 0.012 * span, name, fontsize=7, color="#37474f", fontweight="bold")
+        label.set_gid(f"nodelabel:{name}")
+        names.append(label)
         for side in node.openings:
-            dx, dy = side.unit
-            door = ax.plot([x, x + dx * 0.03 * span], [y, y + dy * 0.03 * span], color="steelblue", lw=2)[0]
+            ux, uy = side.unit
+            door = ax.plot([x, x + ux * 0.03 * span], [y, y + uy * 0.03 * span], color="steelblue", lw=2)[0]
             door.set_gid(f"door:{name}:{side.name}")
+    key = fig.colorbar(
+        ScalarMappable(norm=Normalize(0, 1), cmap=CERTAINTY), ax=ax,
+        fraction=0.035, pad=0.02,
+    )
+    key.set_label("probability of the learned length")
+    key.ax.set_gid("colour-key")
     ax.set_aspect("equal")
     ax.set_xlabel("x (m, east)")
     ax.set_ylabel("y (m, north)")
-    ax.set_title(title or f"{topomap.name}: learned lengths (colour: probability)")
+    marked = "" if truth is None else f"; x: off the truth by more than {tolerance_m} m"
+    ax.set_title(title or f"{topomap.name}: learned lengths (colour: probability{marked})")
     ax.margins(0.08)
     fig.tight_layout()
+    renderer = fig.canvas.get_renderer()
+    ax.apply_aspect()
+    _place_labels(renderer, labels, [t.get_window_extent(renderer) for t in names])
     return fig
 
 
@@ -166,15 +216,17 @@ def bounds_figure(rounds: Sequence[Mapping]) -> Figure:
     return fig
 
 
-def entropy_figure(posteriors: Sequence[Mapping]) -> Figure:
-    """The belief's entropy along each log (bits); gaps where the map explains nothing."""
+def entropy_figure(posteriors: Sequence[Mapping], log_names: Mapping[str, str] | None = None) -> Figure:
+    """The belief's entropy along each log (bits); gaps where the map explains nothing.
+    `log_names`: log_id -> the log's file name, for the legend."""
+    log_names = log_names or {}
     fig, ax = plt.subplots(figsize=(8, 3))
     logs = list(dict.fromkeys(r["log_id"] for r in posteriors))
     for log in logs:
         rows = [r for r in posteriors if r["log_id"] == log]
         step = np.array([r["step"] for r in rows])
         ent = np.array([np.nan if r["entropy_bits"] is None else r["entropy_bits"] for r in rows])
-        line = ax.plot(step, ent, lw=1, label=log[:16])[0]
+        line = ax.plot(step, ent, lw=1, label=log_names.get(log, log[:16]))[0]
         line.set_gid(f"entropy:{log}")
     ax.set_xlabel("step")
     ax.set_ylabel("entropy (bits)")
