@@ -31,8 +31,7 @@ test: $(STAMP)
 ifdef LOG
 OUT ?= data/derived/runs/$(notdir $(basename $(patsubst %/,%,$(LOG))))
 learn: $(STAMP)
-	@test -n "$(MAP)" || { echo "make learn LOG=$(LOG) needs MAP=your-map.yaml"; exit 2; }
-	$(BIN)/growbw learn $(LOG) --map $(MAP) --out $(OUT) $(ARGS)
+	$(BIN)/growbw learn $(LOG) $(if $(MAP),--map $(MAP)) --out $(OUT) $(ARGS)
 else
 MAP   ?= examples/hospital/map.yaml
 TRUTH ?= $(dir $(MAP))truth.csv

@@ -33,7 +33,8 @@ import duckdb
 import numpy as np
 import pyarrow as pa
 
-from pipeline.results.catalog import DEFAULT_CATALOG, connect_catalog, register_runs
+from pipeline.results.catalog import DEFAULT_CATALOG, BriefConnection, CatalogBusy, queue_runs, register_runs
+from pipeline.results.rundir import write_stamp
 from pipeline.errors import GrowbwError, LogError
 from pipeline.results.export import write_model_json
 from pipeline.fleet.learner import FleetState, NightResult, Runner, learn_night, night_estimates, read_state, write_state
@@ -41,7 +42,7 @@ from pipeline.learn.grow_bw import LearnSettings
 from pipeline.hashing import tree_digest, tree_files, tree_stat
 from pipeline.model.params import ModelParams
 from pipeline.results.learned import actuator_model_table, corridor_lengths_table, corridors_table, sensor_model_table
-from pipeline.tables import atomic_replace, make_table, temporary_dir_beside, write_table
+from pipeline.tables import atomic_replace, make_table, read_table, temporary_dir_beside, write_table
 from pipeline.model.topomap import TopoMap, load_map
 from pipeline.model.traces import Trace, read_reports
 from stages.discretise import discretise_if_needed
@@ -139,6 +140,8 @@ class NightlyOutcome:
     failed: list[str] = field(default_factory=list)
     versions: list[tuple[int, str, Path]] = field(default_factory=list)
     health: list[dict] = field(default_factory=list)
+    lengths: list[str] = field(default_factory=list)
+    """Per new version: its learned lengths and where its report is."""
 
     def summary(self) -> str:
         lines = []
@@ -147,7 +150,9 @@ class NightlyOutcome:
         else:
             lines.append(f"{self.new_logs} new log(s), {len(self.failed)} failed, {len(self.versions)} new model version(s)")
         lines += [f"failed: {e}" for e in self.failed]
-        lines += [f"version {v} (night {night}) -> {d}" for v, night, d in self.versions]
+        for k, (v, night, d) in enumerate(self.versions):
+            lines.append(f"version {v} (night {night}) -> {d}")
+            lines += self.lengths[k:k + 1]
         lines += [
             f"health: robot {h['robot']} on night {h['night']}: sensor model {h['sensor_from_fleet']:.2f} from the fleet's"
             " -- FLAGGED, check its sensors" for h in self.health if h["flagged"]
@@ -317,6 +322,7 @@ def _learn_nights(
             for name, table in _version_tables(site, version, night, result, site_model, health, settings).items():
                 write_table(table, built / f"{name}.parquet")
             write_model_json(built / "model.json", result.pomdp, site_model)
+            write_stamp(built, f"{site}/v{version}")  # a version is a run: complete once renamed in place
             atomic_replace(built, target, scratch)
         finally:
             shutil.rmtree(scratch, ignore_errors=True)
@@ -364,7 +370,7 @@ def nightly(
     with catalog_lock(catalog, wait, say):
         logs = discover(fleet_dir)
         with contextlib.ExitStack() as stack:
-            con = stack.enter_context(connect_catalog(catalog))
+            con = stack.enter_context(BriefConnection(catalog, say))  # held only while it writes
             con.execute(_SCHEMA)
             outcome.new_logs = _register(con, site, logs)
             _die_if_asked("registered")
@@ -379,6 +385,21 @@ def nightly(
                 _prepare_logs(con, site, workspace, client, outcome, say)
                 runner = DaskRunner(client) if client is not None else None
                 _learn_nights(con, site, topomap, workspace, settings, runner, outcome, say)
+        for _, _, directory in outcome.versions:
+            outcome.lengths.append(version_report(directory))
         if outcome.versions:
-            register_runs(catalog, [workspace / site])
+            try:
+                register_runs(catalog, [workspace / site], say=say)
+            except CatalogBusy as err:
+                say(f"warning: {err}; the versions are queued in {queue_runs(catalog, [workspace / site])}")
     return outcome
+
+
+def version_report(directory: Path) -> str:
+    """Write a version's report (pictures, report.html, map.mcap); its lengths in a line."""
+    from stages.report import report_run
+
+    report_run(directory)
+    rows = read_table("corridors", directory / "corridors.parquet").to_pylist()
+    lengths = ", ".join(f"{r['corridor']} {r['learned_length_m']} m ({r['probability']:.2f})" for r in rows)
+    return f"  lengths: {lengths}\n  report: {directory / 'report.html'}"

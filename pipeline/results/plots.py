@@ -86,20 +86,29 @@ def _overlaps(box, taken) -> bool:
 
 
 def _place_labels(renderer, labels, taken) -> None:
-    """Move each corridor label to the first spot along its corridor, on either side, where it
-    covers no node name and no label placed before it. `labels`: (text, start xy, end xy,
-    unit normal, offset) per corridor."""
+    """Move each corridor label to the first spot along its corridor, on either side and
+    ever farther off it (then turned level, for a short vertical corridor), where it covers
+    no node name and no label placed before it. `labels`: (text, start xy, end xy, unit
+    normal, offset) per corridor."""
     for text, (x0, y0), (x1, y1), (nx, ny), offset in labels:
+        spots = [
+            (rotation, along, side * away)
+            for rotation in dict.fromkeys((text.get_rotation(), 0.0))
+            for away in (1.0, 2.5, 4.0)
+            for along in (0.5, 0.35, 0.65, 0.2, 0.8)
+            for side in (1.0, -1.0)
+        ]
         box = None
-        for along in (0.5, 0.35, 0.65, 0.2, 0.8):
-            for side in (1.0, -1.0):
-                text.set_position((x0 + along * (x1 - x0) + side * nx * offset, y0 + along * (y1 - y0) + side * ny * offset))
-                box = text.get_window_extent(renderer).expanded(1.04, 1.08)
-                if not _overlaps(box, taken):
-                    break
-            else:
-                continue
-            break
+        for rotation, along, away in spots:
+            text.set_rotation(rotation)
+            text.set_position((x0 + along * (x1 - x0) + away * nx * offset, y0 + along * (y1 - y0) + away * ny * offset))
+            box = text.get_window_extent(renderer).expanded(1.04, 1.08)
+            if not _overlaps(box, taken):
+                break
+        else:
+            text.set_rotation(spots[0][0])
+            text.set_position(((x0 + x1) / 2 + nx * offset, (y0 + y1) / 2 + ny * offset))
+            box = text.get_window_extent(renderer)
         taken.append(box)
 
 

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+import pytest
 import pyarrow.parquet as pq
 
 from pipeline.learn.grow_bw import LearnSettings
@@ -66,3 +69,58 @@ def test_a_relearn_that_dies_midway_is_not_taken_for_the_old_run(tmp_path, koeni
     monkeypatch.undo()
     again = learn_reports([reports], map_path, out, LearnSettings())
     assert again.result is not None and again.run_id == first.run_id
+
+
+def test_learn_as_make_learn_does_finds_the_map_and_ends_with_its_outputs(tmp_path, monkeypatch):
+    """`make learn LOG=run.mcap`: the map beside the log, then `evaluate`; the last lines say
+    where everything is, and the report has the score and the log's file name."""
+    import shutil
+
+    from typer.testing import CliRunner
+
+    from stages.cli import app
+    from stages.simulate import simulate_log
+
+    hallway = EXAMPLES / "hallway"
+    log = tmp_path / "robot" / "run.mcap"
+    simulate_log(hallway / "map.yaml", hallway / "truth.csv", log, 1, 2, "laser", "mcap")
+    shutil.copy(hallway / "map.yaml", log.parent / "map.yaml")
+    monkeypatch.chdir(tmp_path)
+    r = CliRunner().invoke(app, ["learn", str(log), "--out", "out", "--catalog", "cat.duckdb"])
+    assert r.exit_code == 0, r.output
+    assert f"map: {log.parent / 'map.yaml'} (found beside {log})" in r.stderr
+    last = r.stdout.strip().splitlines()[-2:]
+    assert last[0] == "outputs in out/: report.html, map.mcap, model.json, plots/ and the tables (*.parquet)"
+    assert last[1].endswith(f"registered in the catalog {tmp_path / 'cat.duckdb'}")
+    r = CliRunner().invoke(app, ["evaluate", "out", "--truth", str(hallway / "truth.csv"), "--catalog", "cat.duckdb"])
+    assert r.exit_code == 0, r.output
+    assert r.stdout.strip().splitlines()[-1].startswith("report with the score: out/report.html")
+    html = (tmp_path / "out" / "report.html").read_text()
+    assert "Score:" in html and "at a tolerance of 0 m" in html
+    assert "<td>run.mcap</td>" in html and " UTC</td>" in html
+
+
+def test_a_map_is_found_beside_a_bag_else_in_data_raw_else_one_line(tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    from pipeline.errors import MapError
+    from stages.cli import app
+    from stages.learn import find_map
+
+    bag = tmp_path / "site" / "run_bag"
+    bag.mkdir(parents=True)
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    (bag / "run_bag_0.mcap").write_bytes(b"")
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(MapError, match=r"run_bag: no map given \(--map, or MAP= for make learn\) and no map.yaml beside it nor data/raw/map.yaml"):
+        find_map([bag])
+    (tmp_path / "data" / "raw").mkdir(parents=True)
+    (tmp_path / "data" / "raw" / "map.yaml").write_text("x")
+    assert find_map([bag]) == (Path("data/raw/map.yaml"), f"none beside {bag}: the default data/raw/map.yaml")
+    (tmp_path / "site" / "map.yaml").write_text("x")
+    assert find_map([bag])[0] == tmp_path / "site" / "map.yaml"
+    assert find_map([bag / "run_bag_0.mcap"])[0] == tmp_path / "site" / "map.yaml"
+    (tmp_path / "data" / "raw" / "map.yaml").unlink()
+    (tmp_path / "site" / "map.yaml").unlink()
+    r = CliRunner().invoke(app, ["learn", str(bag), "--out", "o"])
+    assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1 and "no map given" in r.output
