@@ -74,9 +74,9 @@ def _colour(probability: float) -> tuple[float, float, float, float]:
     return tuple(float(v) for v in certainty_colour(probability))  # type: ignore[return-value]
 
 
-LENGTH_TEXT = (0.08, 0.40, 0.75, 1.0)
+LENGTH_TEXT = (0.10, 0.45, 0.80, 1.0)
 """Corridor labels in map.mcap: a mid blue, legible on Foxglove's light and dark themes."""
-NAME_TEXT = (0.55, 0.20, 0.65, 1.0)
+NAME_TEXT = (0.62, 0.28, 0.72, 1.0)
 """Node names: a mid purple, likewise."""
 NODE_COLOUR = (0.45, 0.45, 0.50, 1.0)
 
