@@ -99,6 +99,7 @@ def test_bad_reports_and_truth(tmp_path, learned):
     broken.mkdir()
     for name in ("corridors", "runs"):
         (broken / f"{name}.parquet").write_bytes(b"PAR1 garbage")
+    (broken / "run_id").write_text("r\n")  # stamped, so its tables are read
     r = CliRunner().invoke(app, ["evaluate", str(broken), "--truth", str(TRUTH)])
     assert r.exit_code == 2 and "corridors.parquet: not a readable corridors table" in r.output
 
