@@ -7,7 +7,7 @@ same inputs, map and settings): a rerun changes nothing.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import pyarrow as pa
@@ -53,6 +53,8 @@ class LearnOutcome:
     usage: pa.Table | None = None
     warnings: tuple[str, ...] = ()
     """What was odd about the inputs (e.g. a log cut by a power cut), one line each."""
+    log_names: Mapping[str, str] = field(default_factory=dict)
+    """log_id (a content hash) -> the log's file name, where the input was a log."""
 
     def summary(self) -> str:
         """A table of learned against sketched lengths, and the run's figures."""
@@ -70,7 +72,7 @@ class LearnOutcome:
         if self.usage is not None:
             for u in self.usage.to_pylist():
                 lines.append(
-                    f"log {u['log_id']}: used {u['used_steps']} of {u['steps']} steps "
+                    f"log {self.log_names.get(u['log_id'], u['log_id'])}: used {u['used_steps']} of {u['steps']} steps "
                     f"({100 * u['used_fraction']:.0f} %) in {u['pieces']} piece(s); "
                     f"{u['steps'] - u['usable_steps']} in stretches the map cannot explain, "
                     f"{u['unexplained_steps']} unexplained by the model"
@@ -175,16 +177,17 @@ def learn_inputs(
     """Learn from any mix of logs and reports tables: logs are ingested into
     `out_dir/logs/` and discretised first, each stage skipped when its input is unchanged."""
     load_map(map_path)  # a bad map fails before any log is read
-    reports, warnings = [], []
+    reports, warnings, names = [], [], {}
     for path in inputs:
         if path.is_file() and path.suffix == ".parquet":
             reports.append(path)
             continue
         ingested = ingest_log(path, out_dir / "logs", topics, progress)
         warnings += [f"{path}: warning: {w}" for w in ingested.warnings]
+        names[ingested.log_id] = path.name
         reports.append(discretise_if_needed(ingested.directory, ingested.log_id, progress))
     outcome = learn_reports(reports, map_path, out_dir, settings, progress=progress, force=force)
-    return replace(outcome, warnings=tuple(warnings))
+    return replace(outcome, warnings=tuple(warnings), log_names=names)
 
 
 def find_map(inputs: Sequence[Path], fallback: Path = Path("data") / "raw" / "map.yaml") -> tuple[Path, str]:

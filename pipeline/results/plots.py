@@ -25,6 +25,7 @@ import numpy as np  # noqa: E402
 from matplotlib.cm import ScalarMappable  # noqa: E402
 from matplotlib.colors import LinearSegmentedColormap, Normalize  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from pipeline.tables import atomic_write_bytes  # noqa: E402
 from pipeline.model.topomap import TopoMap  # noqa: E402
@@ -124,8 +125,10 @@ def map_figure(
     rows = {r["corridor"]: r for r in corridors}
     learned = {name: float(rows[name]["learned_length_m"]) for name in topomap.corridors}
     xy = learned_layout(topomap, learned)
-    span = np.ptp(np.array(list(xy.values())), axis=0).max() if xy else 1.0
-    fig, ax = plt.subplots(figsize=(9, 8))
+    spans = np.ptp(np.array(list(xy.values())), axis=0) if xy else np.ones(2)
+    span = max(float(spans.max()), 1.0)
+    tall = float(np.clip((spans[1] + 0.2 * span) / (spans[0] + 0.2 * span), 0.4, 1.6))
+    fig, ax = plt.subplots(figsize=(9, 1.2 + 7.0 * tall))  # the building's own proportions
     labels = []
     for name, c in topomap.corridors.items():
         (x0, y0), (x1, y1) = xy[c.start], xy[c.end]
@@ -198,6 +201,7 @@ def lengths_figure(corridor_lengths: Sequence[Mapping], groups: Mapping[str, str
         for length, bar in zip(lengths, ax.bar(lengths, p, color=colours)):
             bar.set_gid(f"length:{group}:{length}")
         ax.set_title(group if len(group) < 28 else group[:25] + "...", fontsize=8)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # lengths are whole metres
         ax.set_ylim(0, 1)
         ax.tick_params(labelsize=7)
     for ax in list(axes.flat)[n:]:
