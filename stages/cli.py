@@ -299,8 +299,9 @@ def localize(
     from stages.localize import localize_log
 
     outcome = localize_log(log, model, out, parse_topics(topic), Progress())
-    register(catalog, outcome.out_dir)
+    registered = register(catalog, outcome.out_dir)
     typer.echo(outcome.summary())
+    typer.echo(f"localization {registered}")
 
 
 @app.command()

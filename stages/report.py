@@ -17,7 +17,7 @@ import io
 import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 from ruamel.yaml import YAML
@@ -27,7 +27,13 @@ from pipeline.learn.grow_bw import LearnResult
 from pipeline.model.topomap import TopoMap, load_map, map_to_spec, parse_map
 from pipeline.model.truth import load_truth
 from pipeline.results.export import write_foxglove_map, write_model_json
-from pipeline.results.plots import bounds_figure, entropy_figure, lengths_figure, map_figure, save_figure
+from pipeline.results.plots import (
+    bounds_figure,
+    entropy_figure,
+    lengths_figure,
+    map_figure,
+    save_figure,
+)
 from pipeline.results.rundir import find_tables, read_stamp, require_run
 from pipeline.tables import atomic_write_text, read_table
 
@@ -100,7 +106,7 @@ def utc(t_ns: object) -> str:
     """Nanoseconds since the epoch as readable UTC."""
     if not isinstance(t_ns, int):
         return "" if t_ns is None else str(t_ns)
-    return datetime.fromtimestamp(t_ns / 1e9, tz=timezone.utc).strftime("%Y-%m-%d %H:%M:%S.%f")[:-3] + " UTC"
+    return datetime.fromtimestamp(t_ns / 1e9, tz=UTC).strftime("%Y-%m-%d %H:%M:%S.%f")[:-3] + " UTC"
 
 
 def _table_html(rows: Sequence[Mapping], columns: Sequence[str]) -> str:
@@ -141,6 +147,9 @@ def write_report(run_dir: Path, marking: Marking | None = None) -> Path:
     title = f"{run.get('map') or run_map(run_dir).name}: run {run_id}"
     if run.get("algorithm"):
         title += f", learned by {run['algorithm']}"
+    health = _rows(run_dir, "fleet_health")
+    if health:  # a fleet version
+        title += f": night {health[0]['night']}, {len({h['robot'] for h in health})} robot(s)"
     shown = {**run, "first_t_ns": utc(run.get("first_t_ns")), "last_t_ns": utc(run.get("last_t_ns"))} if run else {}
     if run:
         shown["data_from"], shown["data_to"] = shown.pop("first_t_ns"), shown.pop("last_t_ns")

@@ -23,7 +23,7 @@ import re
 import time
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 import duckdb
 import pyarrow as pa
@@ -92,10 +92,10 @@ def _empty_sql(name: str) -> str:
 def _templates() -> tuple[str, dict[str, str], dict[str, str]]:
     """From schemas/views.sql: the complete-runs view, each template, and each table's template."""
     text = (SCHEMA_DIR / "views.sql").read_text()
-    complete = re.search(r"^-- view: growbw_complete_runs\n(?:--[^\n]*\n)*(.*?;)", text, flags=re.M | re.S).group(1)
+    complete = re.search(r"^-- view: growbw_complete_runs\n(?:--[^\n]*\n)*(.*?;)", text, flags=re.MULTILINE | re.DOTALL).group(1)
     templates, uses = {}, {}
     for kind, names, statement in re.findall(
-        r"^-- template: (\w+)\n((?:--[^\n]*\n)*)(.*?;)", text, flags=re.M | re.S
+        r"^-- template: (\w+)\n((?:--[^\n]*\n)*)(.*?;)", text, flags=re.MULTILINE | re.DOTALL
     ):
         templates[kind] = statement
         for line in names.splitlines():
@@ -275,7 +275,7 @@ class BriefConnection:
             self._held.close()  # an open transaction is rolled back
             self._held = None
 
-    def __enter__(self) -> BriefConnection:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:

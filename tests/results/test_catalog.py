@@ -262,7 +262,7 @@ def test_a_brief_connection_holds_the_catalog_only_while_it_writes(tmp_path):
     catalog = tmp_path / "cat.duckdb"
     others = lambda: subprocess.run(  # noqa: E731
         [sys.executable, "-c", "import duckdb, sys; duckdb.connect(sys.argv[1], read_only=True).execute('select 1')", str(catalog)],
-        capture_output=True, text=True).returncode
+        capture_output=True, text=True, check=False).returncode
     with BriefConnection(catalog) as con:
         con.execute("CREATE TABLE t (x INTEGER)")
         con.execute("INSERT INTO t VALUES (?)", [1])

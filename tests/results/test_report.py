@@ -229,12 +229,12 @@ def test_model_json_validates_offline_with_the_readme_s_two_lines(run, tmp_path,
         raise AssertionError("tried the network")
 
     monkeypatch.setattr(urllib.request, "urlopen", no_network)
-    exec(lines, {})  # valid: no exception
+    exec(lines, {})  # noqa: S102 -- valid: no exception
     doc = json.loads((target / "model.json").read_text())
     doc["map"]["corridors"]["c1"]["heading"] = "NE"  # the map's schema is applied too
     (target / "model.json").write_text(json.dumps(doc))
     with pytest.raises(jsonschema.ValidationError, match="'NE' is not one of"):
-        exec(lines, {})
+        exec(lines, {})  # noqa: S102
 
 
 def test_a_fleet_version_is_a_run_reported_evaluated_and_plotted(tmp_path):

@@ -5,8 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pytest
 import pyarrow.parquet as pq
+import pytest
 
 from pipeline.learn.grow_bw import LearnSettings
 from pipeline.model.traces import Trace, traces_to_table
