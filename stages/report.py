@@ -196,7 +196,15 @@ def _marking(run_dir: Path, topomap: TopoMap, truth_path: Path | None, tolerance
     if tolerance_m is None:
         same = metrics.get("truth_path") == str(Path(truth_path).resolve())
         tolerance_m = int(metrics["tolerance_m"]) if same and metrics.get("tolerance_m") is not None else 0
-    return Marking(load_truth(truth_path, topomap), tolerance_m, str(truth_path))
+    return Marking(load_truth(truth_path, topomap), tolerance_m, _shown(Path(truth_path)))
+
+
+def _shown(path: Path) -> str:
+    """A path as the user would type it here: relative to the working directory when inside it."""
+    try:
+        return str(path.resolve().relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
 
 
 def report_run(
