@@ -7,12 +7,12 @@ same inputs, map and settings): a rerun changes nothing.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import pyarrow as pa
 
-from pipeline.errors import ReportsError
+from pipeline.errors import MapError, ReportsError
 from pipeline.learn.estep import DEFAULT_MEMORY_MB, plan_e_step
 from pipeline.learn.grow_bw import LearnResult, LearnSettings, fixed_bounds, initial_bounds, learn
 from pipeline.hashing import digest_strings, file_digest
@@ -29,7 +29,8 @@ from pipeline.results.learned import (
     runs_table,
     sensor_model_table,
 )
-from pipeline.tables import atomic_write_text, make_table, table_schema, write_table
+from pipeline.results.rundir import STAMP, read_stamp, write_stamp
+from pipeline.tables import make_table, table_schema, write_table
 from pipeline.model.pomdp import estimate_pomdp_size, require_fits
 from pipeline.model.topomap import TopoMap, load_map
 from pipeline.model.traces import Trace, read_reports
@@ -37,7 +38,7 @@ from stages.discretise import discretise_if_needed
 from stages.ingest import ingest_log
 from stages.report import report_run
 
-__all__ = ["LEARNED_TABLES", "LearnOutcome", "run_id_for", "learn_reports", "learn_inputs"]
+__all__ = ["LEARNED_TABLES", "LearnOutcome", "run_id_for", "learn_reports", "learn_inputs", "find_map", "outputs_line"]
 
 LEARNED_TABLES = (
     "corridors", "corridor_lengths", "sensor_model", "actuator_model", "rounds", "usage",
@@ -54,6 +55,8 @@ class LearnOutcome:
     usage: pa.Table | None = None
     warnings: tuple[str, ...] = ()
     """What was odd about the inputs (e.g. a log cut by a power cut), one line each."""
+    log_names: Mapping[str, str] = field(default_factory=dict)
+    """log_id (a content hash) -> the log's file name, where the input was a log."""
 
     def summary(self) -> str:
         """A table of learned against sketched lengths, and the run's figures."""
@@ -71,7 +74,7 @@ class LearnOutcome:
         if self.usage is not None:
             for u in self.usage.to_pylist():
                 lines.append(
-                    f"log {u['log_id']}: used {u['used_steps']} of {u['steps']} steps "
+                    f"log {self.log_names.get(u['log_id'], u['log_id'])}: used {u['used_steps']} of {u['steps']} steps "
                     f"({100 * u['used_fraction']:.0f} %) in {u['pieces']} piece(s); "
                     f"{u['steps'] - u['usable_steps']} in stretches the map cannot explain, "
                     f"{u['unexplained_steps']} unexplained by the model"
@@ -89,15 +92,10 @@ def run_id_for(map_path: Path, input_digests: Sequence[str], settings: LearnSett
     return digest_strings([file_digest(map_path), *sorted(input_digests), repr(settings)])[:16]
 
 
-STAMP = "run_id"
-"""Written last into a run's directory: the run whose every output is in place."""
-
-
 def _up_to_date(out_dir: Path, run_id: str) -> bool:
     if not all((out_dir / f"{name}.parquet").exists() for name in LEARNED_TABLES):
         return False
-    stamp = out_dir / STAMP
-    return stamp.exists() and stamp.read_text().strip() == run_id
+    return read_stamp(out_dir) == run_id
 
 
 def learn_reports(
@@ -143,7 +141,7 @@ def learn_reports(
     write_table(runs_table(result, info), out_dir / "runs.parquet")
     report_run(out_dir, result)
     # the stamp last: the directory is complete when it says this run
-    atomic_write_text(out_dir / STAMP, run_id + "\n")
+    write_stamp(out_dir, run_id)
     return LearnOutcome(run_id, out_dir, result, tables["usage"])
 
 
@@ -198,13 +196,40 @@ def learn_inputs(
     topomap = load_map(map_path)  # a bad map fails before any log is read
     if any(not (p.is_file() and p.suffix == ".parquet") for p in inputs):
         check_memory_before_work(topomap, settings)  # and a budget that cannot hold it
-    reports, warnings = [], []
+    reports, warnings, names = [], [], {}
     for path in inputs:
         if path.is_file() and path.suffix == ".parquet":
             reports.append(path)
             continue
         ingested = ingest_log(path, out_dir / "logs", topics, progress)
         warnings += [f"{path}: warning: {w}" for w in ingested.warnings]
+        names[ingested.log_id] = path.name
         reports.append(discretise_if_needed(ingested.directory, ingested.log_id, progress))
     outcome = learn_reports(reports, map_path, out_dir, settings, progress=progress, force=force)
-    return replace(outcome, warnings=tuple(warnings))
+    return replace(outcome, warnings=tuple(warnings), log_names=names)
+
+
+def find_map(inputs: Sequence[Path], fallback: Path = Path("data") / "raw" / "map.yaml") -> tuple[Path, str]:
+    """The map for logs given without `--map`, found as the nightly batch finds a site's: a
+    `map.yaml` beside the first log (for a file inside a ROS 2 bag directory, beside that
+    directory), else `fallback`; and where it was found, for the user."""
+    first = Path(inputs[0])
+    places = [first.parent]
+    if first.is_file() and (first.parent / "metadata.yaml").exists():
+        places.append(first.parent.parent)
+    for place in places:
+        candidate = place / "map.yaml"
+        if candidate.is_file():
+            return candidate, f"found beside {first}"
+    if fallback.is_file():
+        return fallback, f"none beside {first}: the default {fallback}"
+    raise MapError(
+        f"{first}: no map given (--map, or MAP= for make learn) and no map.yaml beside it "
+        f"nor {fallback}"
+    )
+
+
+def outputs_line(out_dir: Path) -> str:
+    """Where a run's outputs are, for the last lines of `learn`."""
+    shown = [n for n in ("report.html", "map.mcap", "model.json", "plots/") if (out_dir / n.rstrip("/")).exists()]
+    return f"outputs in {out_dir}/: {', '.join(shown)} and the tables (*.parquet)"

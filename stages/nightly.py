@@ -40,7 +40,8 @@ from pipeline.fleet.versions import night_traces, version_dir, write_version
 from pipeline.hashing import tree_files
 from pipeline.learn.grow_bw import LearnSettings
 from pipeline.model.topomap import TopoMap, load_map
-from pipeline.results.catalog import DEFAULT_CATALOG, connect_catalog, register_runs
+from pipeline.results.catalog import DEFAULT_CATALOG, BriefConnection, CatalogBusy, queue_runs, register_runs
+from pipeline.tables import read_table
 from stages.discretise import discretise_if_needed
 from stages.ingest import ingest_log
 
@@ -81,6 +82,8 @@ class NightlyOutcome:
     failed: list[str] = field(default_factory=list)
     versions: list[tuple[int, str, Path]] = field(default_factory=list)
     health: list[dict] = field(default_factory=list)
+    lengths: list[str] = field(default_factory=list)
+    """Per new version: its learned lengths and where its report is."""
 
     def summary(self) -> str:
         lines = []
@@ -89,7 +92,9 @@ class NightlyOutcome:
         else:
             lines.append(f"{self.new_logs} new log(s), {len(self.failed)} failed, {len(self.versions)} new model version(s)")
         lines += [f"failed: {e}" for e in self.failed]
-        lines += [f"version {v} (night {night}) -> {d}" for v, night, d in self.versions]
+        for k, (v, night, d) in enumerate(self.versions):
+            lines.append(f"version {v} (night {night}) -> {d}")
+            lines += self.lengths[k:k + 1]
         lines += [
             f"health: robot {h['robot']} on night {h['night']}: sensor model {h['sensor_from_fleet']:.2f} from the fleet's"
             " -- FLAGGED, check its sensors" for h in self.health if h["flagged"]
@@ -182,7 +187,7 @@ def nightly(
     with catalog_lock(catalog, wait, say):
         logs = discover(fleet_dir)
         with contextlib.ExitStack() as stack:
-            con = stack.enter_context(connect_catalog(catalog))
+            con = stack.enter_context(BriefConnection(catalog, say))  # held only while it writes
             con.execute(ledger.LEDGER_SCHEMA)
             outcome.new_logs = ledger.register_logs(con, site, logs)
             crash_point("registered")
@@ -195,6 +200,21 @@ def nightly(
                 _prepare_logs(con, site, workspace, client, outcome, say)
                 runner = DaskRunner(client) if client is not None else None
                 _learn_nights(con, site, topomap, workspace, settings, runner, outcome, say)
+        for _, _, directory in outcome.versions:
+            outcome.lengths.append(version_report(directory))
         if outcome.versions:
-            register_runs(catalog, [workspace / site])
+            try:
+                register_runs(catalog, [workspace / site], say=say)
+            except CatalogBusy as err:
+                say(f"warning: {err}; the versions are queued in {queue_runs(catalog, [workspace / site])}")
     return outcome
+
+
+def version_report(directory: Path) -> str:
+    """Write a version's report (pictures, report.html, map.mcap); its lengths in a line."""
+    from stages.report import report_run  # noqa: PLC0415 (matplotlib only when a version was learned)
+
+    report_run(directory)
+    rows = read_table("corridors", directory / "corridors.parquet").to_pylist()
+    lengths = ", ".join(f"{r['corridor']} {r['learned_length_m']} m ({r['probability']:.2f})" for r in rows)
+    return f"  lengths: {lengths}\n  report: {directory / 'report.html'}"

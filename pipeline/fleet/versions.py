@@ -18,6 +18,7 @@ from pipeline.learn.grow_bw import LearnSettings
 from pipeline.model.params import ModelParams
 from pipeline.model.traces import Trace, read_reports
 from pipeline.results.export import write_model_json
+from pipeline.results.rundir import write_stamp
 from pipeline.results.learned import (
     actuator_model_table,
     corridor_lengths_table,
@@ -94,6 +95,7 @@ def write_version(
         for name, table in version_tables(site, version, night, result, site_model, health, settings).items():
             write_table(table, built / f"{name}.parquet")
         write_model_json(built / "model.json", result.pomdp, site_model)
+        write_stamp(built, f"{site}/v{version}")  # a version is a run: complete once renamed in place
         atomic_replace(built, target, scratch)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
