@@ -16,11 +16,18 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from pipeline.discretise.discretiser import DiscreteReports, DiscretiseSettings, Odometry, RayBatch, discretise, sonar_rounds
+from pipeline.discretise import (
+    DiscreteReports,
+    DiscretiseSettings,
+    Odometry,
+    RayBatch,
+    discretise,
+    sonar_rounds,
+)
 from pipeline.errors import LogError
 from pipeline.model.params import Action, Report
-from pipeline.tables import write_table
 from pipeline.model.traces import Trace, traces_to_table
+from pipeline.tables import write_table
 
 __all__ = [
     "DiscretisedLog",

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from pipeline.discretise.discretiser import (
+from pipeline.discretise import (
     DiscretiseSettings,
     Odometry,
     RayBatch,

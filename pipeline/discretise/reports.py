@@ -1,0 +1,106 @@
+"""Assembling each step's front, left and right reports, and its usability."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.discretise.evidence import Evidence
+from pipeline.discretise.openings import openings, size_of
+from pipeline.discretise.records import DiscreteReports, Motion
+from pipeline.model.params import Action, Report
+from pipeline.model.traces import NO_READING
+
+__all__ = ['make_reports']
+
+
+def make_reports(motion: Motion, evidence: Evidence) -> DiscreteReports:
+    """Assemble each step's front, left and right reports, and its usability."""
+    st = evidence.settings
+    k = motion.n_steps
+    reports = np.full((k, 3), NO_READING, dtype=np.int8)
+    # sides: a turn step starts its segment at s = 0, where the robot stands at the node
+    for side in (0, 1):
+        col = 1 + side
+        for seg in range(motion.n_segments):
+            lo, n = evidence.offset[seg], evidence.n_bins[seg]
+            oc = evidence.open_count[side, lo : lo + n]
+            cc = evidence.closed_count[side, lo : lo + n]
+            in_seg = np.flatnonzero(motion.step_segment == seg)
+            if len(in_seg) == 0:
+                continue
+            s_steps = motion.step_s_m[in_seg]
+            s0 = evidence.s_lo[seg]
+            for i, s in zip(in_seg, s_steps):
+                a = int(np.floor((s - 0.5 * st.motion.step_m - s0) / st.side.bin_m))
+                b = int(np.ceil((s + 0.5 * st.motion.step_m - s0) / st.side.bin_m))
+                o, c = oc[max(a, 0) : max(b, 0)], cc[max(a, 0) : max(b, 0)]
+                observed = (o + c) > 0
+                if not len(observed) or observed.mean() < 0.3:
+                    continue
+                closed_share = (c[observed] > o[observed]).mean()
+                reports[i, col] = Report.WALL if closed_share >= st.side.wall_fraction else Report.NOTHING
+            best: dict[int, float] = {}
+            for start, stop in openings(oc, cc, st.side.bin_m, st.size.min_opening_m):
+                centre = s0 + 0.5 * (start + stop)
+                extent = stop - start
+                nearest = int(np.argmin(np.abs(s_steps - centre)))
+                if abs(s_steps[nearest] - centre) > st.side.attach_m:
+                    continue
+                i = int(in_seg[nearest])
+                if extent > best.get(i, 0.0):
+                    best[i] = extent
+                    reports[i, col] = size_of(extent, st)
+    # front
+    if evidence.front_segment:
+        fseg = np.concatenate(evidence.front_segment)
+        fs = np.concatenate(evidence.front_s)
+        fc = np.concatenate(evidence.front_code)
+        order = np.lexsort((fs, fseg))
+        fseg, fs, fc = fseg[order], fs[order], fc[order]
+        for i in range(k):
+            seg, s = motion.step_segment[i], motion.step_s_m[i]
+            lo, hi = np.searchsorted(fseg, seg), np.searchsorted(fseg, seg, side="right")
+            if lo == hi:
+                continue
+            d = np.abs(fs[lo:hi] - s)
+            j = int(np.argmin(d))
+            if d[j] <= st.front.front_match_m:
+                reports[i, 0] = fc[lo + j]
+    usable = _usable(motion, evidence, reports)
+    return DiscreteReports(motion.step_t_ns, motion.step_action, reports, usable)
+
+
+def _usable(motion: Motion, evidence: Evidence, reports: np.ndarray) -> np.ndarray:
+    """Steps a corridor map can explain: not in open areas, not driving off the axes."""
+    st = evidence.settings
+    k = motion.n_steps
+    open_area = np.zeros(k, dtype=bool)
+    for i in range(k):
+        if motion.step_action[i] != Action.FORWARD:
+            continue
+        seg, s = motion.step_segment[i], motion.step_s_m[i]
+        lo, n = evidence.offset[seg], evidence.n_bins[seg]
+        a = max(int((s - 1.0 - evidence.s_lo[seg]) / st.side.bin_m), 0)
+        b = min(int((s + 1.0 - evidence.s_lo[seg]) / st.side.bin_m), n)
+        closed_any = evidence.closed_count[:, lo + a : lo + b].sum(axis=1) > 0
+        open_any = evidence.open_count[:, lo + a : lo + b].sum(axis=1) > 0
+        far_walls = evidence.wall_m[seg] >= st.usable.open_area_m
+        open_area[i] = bool(((~closed_any & open_any) | far_walls).all())
+    bad = _runs_at_least(open_area, st.usable.open_area_steps) | _runs_at_least(
+        motion.step_off_axis, st.usable.off_axis_steps
+    )
+    return ~bad
+
+
+def _runs_at_least(flags: np.ndarray, length: int) -> np.ndarray:
+    """Mark runs of True at least `length` long."""
+    out = np.zeros_like(flags)
+    start = None
+    for i, f in enumerate(list(flags) + [False]):
+        if f and start is None:
+            start = i
+        elif not f and start is not None:
+            if i - start >= length:
+                out[start:i] = True
+            start = None
+    return out
