@@ -24,6 +24,7 @@ from pipeline.discretise import (
     discretise,
     sonar_rounds,
 )
+from pipeline.discretise.kernels import expand_scans
 from pipeline.errors import LogError
 from pipeline.model.params import Action, Report
 from pipeline.model.traces import Trace, traces_to_table
@@ -39,6 +40,9 @@ __all__ = [
 ]
 
 BATCH_ROWS = 2048
+SCAN_COLUMNS = [
+    "t_ns", "frame_id", "angle_min_rad", "angle_increment_rad", "range_min_m", "range_max_m", "ranges_m",
+]
 
 
 @dataclass(frozen=True)
@@ -79,6 +83,23 @@ def _mounts(log_dir: Path) -> dict[str, tuple[float, float, float]]:
 
 
 def _scan_rays(batch: pa.RecordBatch, mounts: dict, first_id: int) -> RayBatch:
+    """A batch of laser scans as rays, expanded beam by beam in one compiled pass."""
+    ranges = batch.column("ranges_m")
+    counts = pc.list_value_length(ranges).to_numpy(zero_copy_only=False).astype(np.int64)
+    flat = pc.list_flatten(ranges).to_numpy(zero_copy_only=False)
+    frames = batch.column("frame_id").to_pylist()
+    mount = np.array([mounts.get(f, (0.0, 0.0, 0.0)) for f in frames], dtype=float).reshape(-1, 3)
+    column = lambda name: batch.column(name).to_numpy(zero_copy_only=False)  # noqa: E731
+    t, ox, oy, angle, rng, rmax, scan = expand_scans(
+        counts, column("t_ns").astype(np.int64), column("angle_min_rad"), column("angle_increment_rad"),
+        column("range_min_m"), column("range_max_m"), mount[:, 0].copy(), mount[:, 1].copy(),
+        mount[:, 2].copy(), flat, first_id,
+    )
+    return RayBatch(t, ox, oy, angle, rng, rmax, scan, laser=True)
+
+
+def _scan_rays_reference(batch: pa.RecordBatch, mounts: dict, first_id: int) -> RayBatch:
+    """`_scan_rays` as numpy over the batch: the discretise benchmark's baseline."""
     ranges = batch.column("ranges_m")
     counts = pc.list_value_length(ranges).to_numpy(zero_copy_only=False).astype(np.int64)
     flat = pc.list_flatten(ranges).to_numpy(zero_copy_only=False).astype(float)
@@ -121,20 +142,21 @@ def _sonar_rays(batch: pa.RecordBatch, mounts: dict, first_id: int) -> RayBatch:
     )
 
 
-def ray_batches(log_dir: Path) -> Callable[[], Iterator[RayBatch]]:
-    """A function returning a fresh stream of the log's rays (laser if any, else sonar)."""
+def ray_batches(log_dir: Path, reference: bool = False) -> Callable[[], Iterator[RayBatch]]:
+    """A function returning a fresh stream of the log's rays (laser if any, else sonar);
+    `reference`: laser scans expanded by the numpy baseline."""
     mounts = _mounts(log_dir)
     scans, sonar = log_dir / "scans.parquet", log_dir / "ranges.parquet"
     if scans.exists() and pq.ParquetFile(scans).metadata.num_rows > 0:
-        path, convert = scans, _scan_rays
+        path, convert, columns = scans, _scan_rays_reference if reference else _scan_rays, SCAN_COLUMNS
     elif sonar.exists() and pq.ParquetFile(sonar).metadata.num_rows > 0:
-        path, convert = sonar, _sonar_rays
+        path, convert, columns = sonar, _sonar_rays, None
     else:
         raise LogError(f"{log_dir}: no range data (scans.parquet or ranges.parquet)")
 
     def stream() -> Iterator[RayBatch]:
         first = 0
-        for batch in pq.ParquetFile(path).iter_batches(batch_size=BATCH_ROWS):
+        for batch in pq.ParquetFile(path).iter_batches(batch_size=BATCH_ROWS, columns=columns):
             rays = convert(batch, mounts, first)
             first += batch.num_rows
             yield rays

@@ -28,7 +28,7 @@ Stretches a corridor map cannot explain (rooms, open areas, driving off the axes
 flagged not `usable`; learning leaves them out.
 """
 
-from pipeline.discretise.discretiser import discretise
+from pipeline.discretise.discretiser import COMPILED, NumericPasses, discretise
 from pipeline.discretise.evidence import Evidence, accumulate_evidence, wall_distances
 from pipeline.discretise.grid import grid_observations
 from pipeline.discretise.motion import segment_motion
@@ -51,6 +51,8 @@ __all__ = [
     "Evidence",
     "DiscreteReports",
     "discretise",
+    "NumericPasses",
+    "COMPILED",
     "grid_observations",
     "sonar_rounds",
     "ahead_ranges",

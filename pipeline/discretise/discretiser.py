@@ -3,30 +3,62 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from pipeline.discretise.evidence import Evidence, accumulate_evidence, wall_distances
-from pipeline.discretise.grid import grid_observations, grid_track, odometry_grid
-from pipeline.discretise.motion import segment_motion
-from pipeline.discretise.records import DiscreteReports, Odometry, RayBatch
+from pipeline.discretise import evidence as compiled_evidence
+from pipeline.discretise import grid as compiled_grid
+from pipeline.discretise import motion as compiled_motion
+from pipeline.discretise.evidence import Evidence
+from pipeline.discretise.grid import GridTrack, Observations, odometry_grid
+from pipeline.discretise.records import DiscreteReports, Motion, Odometry, RayBatch
 from pipeline.discretise.reports import make_reports
 from pipeline.discretise.scale import ahead_ranges, odometry_scale
 from pipeline.discretise.settings import DiscretiseSettings
 
-__all__ = ['discretise']
+__all__ = ["COMPILED", "NumericPasses", "discretise"]
+
+
+@dataclass(frozen=True)
+class NumericPasses:
+    """The numeric work of the discretiser, per ray and per odometry sample: the compiled
+    kernels (`COMPILED`) or the numpy reference (`reference.REFERENCE`). What the numbers
+    mean (scale, steps, reports) is decided alike for both."""
+
+    scan_features: Callable[[RayBatch, DiscretiseSettings], tuple[Observations, Observations]]
+    """A batch's grid observations and ranges straight ahead."""
+    grid_track: Callable[[Odometry, Observations, DiscretiseSettings], GridTrack | None]
+    segment_motion: Callable[[Odometry, GridTrack | None, DiscretiseSettings], Motion]
+    wall_distances: Callable[[Odometry, Motion, Iterable[RayBatch], DiscretiseSettings], np.ndarray]
+    accumulate_evidence: Callable[[Odometry, Motion, RayBatch, Evidence], None]
+
+
+def _compiled_scan_features(rays: RayBatch, settings: DiscretiseSettings) -> tuple[Observations, Observations]:
+    if rays.laser:
+        return compiled_grid.scan_features(rays)
+    return compiled_grid.grid_observations(rays), ahead_ranges(rays, settings)
+
+
+COMPILED = NumericPasses(
+    scan_features=_compiled_scan_features,
+    grid_track=compiled_grid.grid_track,
+    segment_motion=compiled_motion.segment_motion,
+    wall_distances=compiled_evidence.wall_distances,
+    accumulate_evidence=compiled_evidence.accumulate_evidence,
+)
 
 
 def discretise(
     odometry: Odometry,
     ray_batches: Sequence[RayBatch] | Callable[[], Iterable[RayBatch]],
     settings: DiscretiseSettings | None = None,
+    passes: NumericPasses = COMPILED,
 ) -> DiscreteReports:
     """Odometry plus range data -> reports. `ray_batches` is read three times: grid
-    orientation, wall distances, open/closed evidence; pass a sequence, or a callable that
-    returns a fresh iterator each time to stream from disk (a one-shot iterator would be
-    used up by the first pass and is refused)."""
+    orientation and range ahead, wall distances, open/closed evidence; pass a sequence, or
+    a callable that returns a fresh iterator each time to stream from disk (a one-shot
+    iterator would be used up by the first pass and is refused)."""
     settings = settings or DiscretiseSettings()
     if isinstance(ray_batches, Iterator):
         msg = "ray_batches: an iterator can be read only once; pass a sequence or a callable"
@@ -37,8 +69,9 @@ def discretise(
 
     obs, ahead = [], []
     for b in batches():
-        obs.append(grid_observations(b))
-        ahead.append(ahead_ranges(b, settings))
+        o, a = passes.scan_features(b, settings)
+        obs.append(o)
+        ahead.append(a)
     scale = 1.0
     if settings.scale.calibrate_odometry and ahead:
         joined = tuple(np.concatenate([a[i] for a in ahead]) for i in range(3))
@@ -48,15 +81,14 @@ def discretise(
     grid = None
     if obs:
         t = np.concatenate([o[0] for o in obs])
-        grid = grid_track(
-            odometry, (t, np.concatenate([o[1] for o in obs]), np.concatenate([o[2] for o in obs])), settings
-        ) if len(t) else None
+        observations = (t, np.concatenate([o[1] for o in obs]), np.concatenate([o[2] for o in obs]))
+        grid = passes.grid_track(odometry, observations, settings) if len(t) else None
     if grid is None:
         grid = odometry_grid(odometry, settings)
-    motion = segment_motion(odometry, grid, settings)
+    motion = passes.segment_motion(odometry, grid, settings)
     evidence = Evidence.for_motion(motion, settings)
     if motion.n_segments:
-        evidence.wall_m = wall_distances(odometry, motion, batches(), settings)
+        evidence.wall_m = passes.wall_distances(odometry, motion, batches(), settings)
         for rays in batches():
-            accumulate_evidence(odometry, motion, rays, evidence)
+            passes.accumulate_evidence(odometry, motion, rays, evidence)
     return replace(make_reports(motion, evidence), odometry_scale=scale)

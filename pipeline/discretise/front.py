@@ -1,4 +1,9 @@
-"""The front sensor: what is across the robot's way ahead, per scan."""
+"""The front sensor: what is across the robot's way ahead, per scan.
+
+The rays of a scan that look ahead are binned across the way (`FRONT_HALF_M` either side,
+bins of `bin_m`) into a grid of closed and open counts, shape (2, n_scans, n_bins): the
+compiled kernels and the reference fill it alike; `front_codes` turns it into reports.
+"""
 
 from __future__ import annotations
 
@@ -11,20 +16,22 @@ from pipeline.discretise.settings import DiscretiseSettings
 from pipeline.model.params import Report
 from pipeline.model.traces import NO_READING
 
-__all__ = ['front_features']
+__all__ = ["AHEAD_RAD", "FRONT_HALF_M", "front_bins", "front_codes"]
+
+FRONT_HALF_M = 2.0
+"""Rays crossing the way further than this to either side are not binned."""
+AHEAD_RAD = math.radians(60)
+"""Rays within this of the axis look ahead."""
 
 
-def front_features(
-    phi: np.ndarray,
-    o_al: np.ndarray,
-    o_lat: np.ndarray,
-    r: np.ndarray,
-    hit: np.ndarray,
-    scan: np.ndarray,
-    edge_limit_m: np.ndarray,
-    st: DiscretiseSettings,
-) -> np.ndarray:
-    """The front sensor's report per scan, shape (n_scans,).
+def front_bins(st: DiscretiseSettings) -> int:
+    """Bins across the way of the front grid."""
+    return int(round(2 * FRONT_HALF_M / st.side.bin_m))
+
+
+def front_codes(grid: np.ndarray, edge_limit_m: np.ndarray, st: DiscretiseSettings) -> np.ndarray:
+    """The front sensor's report per scan, shape (n_scans,), from its grid of closed and
+    open counts (shape (2, n_scans, n_bins)).
 
     Rays ahead (within 60 degrees) say, across the robot's way at depth `front_wall_m`,
     where it is closed (a hit nearer than that) and where open (a ray passing it). Closed
@@ -34,21 +41,8 @@ def front_features(
     ahead: nothing.
     """
     n_scans = len(edge_limit_m)
-    depth, half, width = st.front.front_wall_m, 2.0, st.side.bin_m
-    n_bins = int(round(2 * half / width))
-    cos_p, sin_p = np.cos(phi), np.sin(phi)
-    ahead = np.abs(phi) < math.radians(60)
-    al_end = o_al + r * cos_p
-    lat_end = o_lat + r * sin_p
-    closed = ahead & hit & (al_end > 0.05) & (al_end <= depth + 0.1) & (np.abs(lat_end) < half)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_depth = (depth - o_al) / cos_p
-    lat_cross = o_lat + t_depth * sin_p
-    opened = ahead & (t_depth > 0) & (t_depth <= r) & (~hit | (r > t_depth + 0.3)) & (np.abs(lat_cross) < half)
-    grid = np.zeros((2, n_scans, n_bins))
-    for k, (mask, lat) in enumerate(((closed, lat_end), (opened, lat_cross))):
-        b = np.clip(((lat[mask] + half) / width).astype(np.int64), 0, n_bins - 1)
-        np.add.at(grid[k], (scan[mask], b), 1.0)
+    half, width = FRONT_HALF_M, st.side.bin_m
+    n_bins = front_bins(st)
     is_closed = (grid[0] > grid[1]) & (grid[0] > 0)
     is_open = grid[1] > grid[0]
     centre = slice(int((half - st.front.front_halfwidth_m) / width), int((half + st.front.front_halfwidth_m) / width) + 1)
@@ -64,9 +58,14 @@ def front_features(
     nearest = np.argmin(np.where(observed, np.abs(np.arange(n_bins) - mid), n_bins), axis=1)
     middle_open = is_open[np.arange(n_scans), nearest]
     inside = np.maximum(edge_limit_m, 0.0) / width  # in bins
-    for k in np.flatnonzero(seen & ~shut & middle_open):
-        left = np.flatnonzero(is_closed[k, mid:])
-        right = np.flatnonzero(is_closed[k, :mid][::-1])
-        if len(left) and len(right) and left[0] < inside[k, 0] and right[0] < inside[k, 1]:
-            out[k] = size_of((left[0] + right[0]) * width, st)
+    # the gap's edges: the nearest closed bins left (from the middle out) and right of it
+    to_left, to_right = is_closed[:, mid:], is_closed[:, :mid][:, ::-1]
+    left, right = to_left.argmax(axis=1), to_right.argmax(axis=1)
+    door = (
+        seen & ~shut & middle_open
+        & to_left.any(axis=1) & to_right.any(axis=1)
+        & (left < inside[:, 0]) & (right < inside[:, 1])
+    )
+    for k in np.flatnonzero(door):
+        out[k] = size_of((left[k] + right[k]) * width, st)
     return out

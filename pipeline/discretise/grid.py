@@ -3,17 +3,42 @@ scans, or from the headings of straight driving."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.discretise import kernels
 from pipeline.discretise.records import Odometry, RayBatch
 from pipeline.discretise.settings import DiscretiseSettings
 
-__all__ = ['GridTrack', 'grid_observations', 'grid_track', 'odometry_grid']
+__all__ = ["GridTrack", "Observations", "grid_observations", "grid_track", "odometry_grid", "scan_features"]
+
+Observations = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""Per scan or reading: time (int ns) and two values, shapes (n,)."""
+LASER_AHEAD_RAD = math.radians(5.0)
+"""A laser's range straight ahead is the median of its hits within this of the front."""
 
 
-def grid_observations(rays: RayBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def scan_features(rays: RayBatch) -> tuple[Observations, Observations]:
+    """A laser batch's grid observations (see `grid_observations`) and ranges straight
+    ahead (see `scale.ahead_ranges`), in one compiled pass over its beams."""
+    empty = np.zeros(0)
+    if len(rays) == 0:
+        return (empty.astype(np.int64), empty, empty), (empty.astype(np.int64), empty.astype(np.int64), empty)
+    if (np.diff(rays.scan) < 0).any():  # not scan by scan: the reference's grouping
+        from pipeline.discretise import reference
+
+        return reference.grid_observations(rays), reference.ahead_ranges(rays, DiscretiseSettings())
+    t, alpha, resultant, has_ahead, ahead_t, ahead_m = kernels.scan_features(
+        rays.origin_x_m, rays.origin_y_m, rays.angle_rad, rays.range_m, rays.scan, rays.t_ns,
+        LASER_AHEAD_RAD, kernels.new_beam_cache(),
+    )
+    ahead = (ahead_t[has_ahead], np.zeros(int(has_ahead.sum()), dtype=np.int64), ahead_m[has_ahead])
+    return (t, alpha, resultant), ahead
+
+
+def grid_observations(rays: RayBatch) -> Observations:
     """Orientation of the walls in each laser scan, modulo 90 degrees.
 
     Returns per scan (time, alpha, resultant): alpha in (-45, 45] degrees is the angle of
@@ -23,25 +48,7 @@ def grid_observations(rays: RayBatch) -> tuple[np.ndarray, np.ndarray, np.ndarra
     if not rays.laser or len(rays) == 0:
         empty = np.zeros(0)
         return empty.astype(np.int64), empty, empty
-    hit = np.isfinite(rays.range_m)
-    px = rays.origin_x_m + rays.range_m * np.cos(rays.angle_rad)
-    py = rays.origin_y_m + rays.range_m * np.sin(rays.angle_rad)
-    same = (rays.scan[1:] == rays.scan[:-1]) & hit[1:] & hit[:-1]
-    dx, dy = px[1:] - px[:-1], py[1:] - py[:-1]
-    length = np.hypot(dx, dy)
-    ok = same & (length > 0.02) & (length < 0.4) & (rays.range_m[1:] < 10.0)
-    beta = np.arctan2(dy, dx)
-    z = np.where(ok, length * np.exp(4j * beta), 0)
-    scans, first = np.unique(rays.scan, return_index=True)
-    index = np.searchsorted(scans, rays.scan[1:])
-    zsum = np.zeros(len(scans), dtype=complex)
-    wsum = np.zeros(len(scans))
-    np.add.at(zsum, index, z)
-    np.add.at(wsum, index, np.where(ok, length, 0.0))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        resultant = np.where(wsum > 0, np.abs(zsum) / wsum, 0.0)
-    alpha = np.angle(zsum) / 4.0
-    return rays.t_ns[first], alpha, resultant
+    return scan_features(rays)[0]
 
 
 @dataclass
@@ -61,12 +68,8 @@ def grid_track(
         return None
     t, alpha, resultant = t[keep], alpha[keep], resultant[keep]
     yaw = np.interp(t, odometry.t_ns, odometry.yaw_rad)
-    g = yaw + alpha
-    z = np.exp(4j * g[0])
-    out = np.empty(len(t))
-    for k in range(len(t)):  # circular low-pass of the 90-degree-periodic orientation
-        z = (1 - settings.motion.grid_gain * resultant[k]) * z + settings.motion.grid_gain * resultant[k] * np.exp(4j * g[k])
-        out[k] = np.angle(z) / 4.0
+    rotor = np.exp(4j * (yaw + alpha))
+    out = np.angle(kernels.grid_low_pass(rotor, resultant, settings.motion.grid_gain)) / 4.0
     return GridTrack(t, out)
 
 

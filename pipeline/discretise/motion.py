@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from pipeline.discretise import kernels
 from pipeline.discretise.grid import GridTrack
 from pipeline.discretise.records import Motion, Odometry
 from pipeline.discretise.settings import DiscretiseSettings
@@ -20,62 +21,42 @@ QUARTER = math.pi / 2
 def segment_motion(
     odometry: Odometry, grid: GridTrack | None, settings: DiscretiseSettings
 ) -> Motion:
-    """Integrate odometry into forward and turn steps along a drift-corrected reference."""
+    """Integrate odometry into forward and turn steps along a drift-corrected reference.
+
+    A forward step for every `step_m` of progress along the reference heading; a turn
+    when the heading has left it by more than `turn_rad` (the reference then turns by 90
+    degrees, and a new segment starts at s = 0). On the axis the reference snaps to the
+    grid's nearest direction where the grid is known, else follows the heading slowly.
+    """
     n = len(odometry)
-    sample_segment = np.zeros(n, dtype=np.int64)
-    sample_s = np.zeros(n)
-    sample_ref = np.zeros(n)
-    steps: list[tuple[int, int, int, float, bool]] = []
     if n == 0:
-        return _motion(steps, sample_segment, sample_s, sample_ref, 0)
-    yaw = odometry.yaw_rad
-    ref = yaw[0]
+        empty = np.zeros(0)
+        return _motion([], np.zeros(0, dtype=np.int64), empty, empty, 0)
+    ref0 = float(odometry.yaw_rad[0])
     if grid is not None:
-        g0 = np.interp(odometry.t_ns[0], grid.t_ns, grid.g_rad)
-        ref = _snap(ref, g0)
-    grid_at = (
-        np.interp(odometry.t_ns, grid.t_ns, grid.g_rad) if grid is not None else None
+        ref0 = _snap(ref0, float(np.interp(odometry.t_ns[0], grid.t_ns, grid.g_rad)))
+        grid_at = np.interp(odometry.t_ns, grid.t_ns, grid.g_rad)
+        have_grid = odometry.t_ns >= grid.t_ns[0] - 5_000_000_000
+    else:
+        grid_at, have_grid = np.zeros(n), np.zeros(n, dtype=bool)
+    m = settings.motion
+    steps, sample_segment, sample_s, sample_ref, n_segments = kernels.integrate_motion(
+        odometry.x_m, odometry.y_m, odometry.yaw_rad, ref0, grid_at, have_grid, grid is not None,
+        m.step_m, m.turn_rad, m.axis_tolerance_rad, m.drift_gain_per_m,
+        int(Action.FORWARD), int(Action.TURN_LEFT), int(Action.TURN_RIGHT),
     )
-    have_grid = (
-        (odometry.t_ns >= grid.t_ns[0] - 5_000_000_000) if grid is not None else np.zeros(n, bool)
+    step_k, action, segment, s_m, off_axis = steps
+    return Motion(
+        step_t_ns=odometry.t_ns[step_k],
+        step_action=action,
+        step_segment=segment,
+        step_s_m=s_m,
+        step_off_axis=off_axis,
+        sample_segment=sample_segment,
+        sample_s_m=sample_s,
+        sample_ref_rad=sample_ref,
+        n_segments=n_segments,
     )
-    segment, s, acc = 0, 0.0, 0.0
-    off_axis_m = 0.0
-    for k in range(n):
-        if k > 0:
-            dx = odometry.x_m[k] - odometry.x_m[k - 1]
-            dy = odometry.y_m[k] - odometry.y_m[k - 1]
-            ds = dx * math.cos(ref) + dy * math.sin(ref)
-            s += ds
-            acc += ds
-            dist = math.hypot(dx, dy)
-            dev = yaw[k] - ref
-            if abs(dev) > settings.motion.axis_tolerance_rad:
-                off_axis_m += dist
-            while acc >= settings.motion.step_m:
-                acc -= settings.motion.step_m
-                steps.append((k, Action.FORWARD, segment, s - acc, off_axis_m > 0.5 * settings.motion.step_m))
-                off_axis_m = 0.0
-            while abs(dev) > settings.motion.turn_rad:
-                if acc >= 0.5 * settings.motion.step_m:
-                    steps.append((k, Action.FORWARD, segment, s - acc + settings.motion.step_m, False))
-                turn = Action.TURN_LEFT if dev > 0 else Action.TURN_RIGHT
-                ref += QUARTER if dev > 0 else -QUARTER
-                segment += 1
-                s, acc = 0.0, 0.0
-                steps.append((k, turn, segment, 0.0, False))
-                dev = yaw[k] - ref
-            if abs(dev) < settings.motion.axis_tolerance_rad:
-                if grid_at is not None and have_grid[k]:
-                    ref = _snap(ref, grid_at[k])
-                elif dist > 0:
-                    ref += settings.motion.drift_gain_per_m * dist * dev
-        sample_segment[k] = segment
-        sample_s[k] = s
-        sample_ref[k] = ref
-    if acc >= 0.5 * settings.motion.step_m:  # the log ends mid-metre: round as at a turn
-        steps.append((n - 1, Action.FORWARD, segment, s - acc + settings.motion.step_m, False))
-    return _motion(steps, sample_segment, sample_s, sample_ref, segment + 1, odometry)
 
 
 def _snap(ref: float, g: float) -> float:

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.discretise.kernels import ring_rounds
+
 __all__ = ['Odometry', 'RayBatch', 'Motion', 'DiscreteReports', 'sonar_rounds']
 
 
@@ -103,13 +105,5 @@ def sonar_rounds(sensor: np.ndarray) -> np.ndarray:
     rounds of the ring, one id each: a round ends where a transducer fires again. A round
     sees across the way as a laser scan does: a door ahead is open to the front sonars
     and closed to the ones beside them."""
-    out = np.empty(len(sensor), dtype=np.int64)
-    current: set[int] = set()
-    round_id = 0
-    for i, key in enumerate(sensor.tolist()):
-        if key in current:
-            round_id += 1
-            current.clear()
-        current.add(key)
-        out[i] = round_id
-    return out
+    keys, index = np.unique(np.asarray(sensor), return_inverse=True)
+    return ring_rounds(index.astype(np.int64).reshape(-1), len(keys))

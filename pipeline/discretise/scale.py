@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from pipeline.discretise.grid import scan_features
 from pipeline.discretise.records import Odometry, RayBatch
 from pipeline.discretise.settings import DiscretiseSettings
 
@@ -22,23 +23,12 @@ def ahead_ranges(rays: RayBatch, settings: DiscretiseSettings) -> tuple[np.ndarr
     else echoes (a door's edge beside the way, a side wall) ranges in a way that does not
     shrink one for one as the robot advances; `odometry_scale` leaves most of it out.
     """
+    if rays.laser:
+        return scan_features(rays)[1]
     direction = np.angle(np.exp(1j * rays.angle_rad))
-    hit = np.isfinite(rays.range_m)
-    if not rays.laser:
-        ahead = hit & (np.abs(direction) <= settings.scale.ahead_rad)
-        key = np.round(np.degrees(direction[ahead]) * 10).astype(np.int64)
-        return rays.t_ns[ahead], key, rays.range_m[ahead] + rays.origin_x_m[ahead]
-    ahead = hit & (np.abs(direction) <= math.radians(5.0))
-    if not ahead.any():
-        empty = np.zeros(0)
-        return empty.astype(np.int64), empty.astype(np.int64), empty
-    scans = rays.scan[ahead]
-    ranges = rays.range_m[ahead] + rays.origin_x_m[ahead]
-    uniq, first, inverse = np.unique(scans, return_index=True, return_inverse=True)
-    order = np.argsort(inverse, kind="stable")
-    bounds = np.searchsorted(inverse[order], np.arange(len(uniq) + 1))
-    median = np.array([np.median(ranges[order][a:b]) for a, b in zip(bounds[:-1], bounds[1:])])
-    return rays.t_ns[ahead][first], np.zeros(len(uniq), dtype=np.int64), median
+    ahead = np.isfinite(rays.range_m) & (np.abs(direction) <= settings.scale.ahead_rad)
+    key = np.round(np.degrees(direction[ahead]) * 10).astype(np.int64)
+    return rays.t_ns[ahead], key, rays.range_m[ahead] + rays.origin_x_m[ahead]
 
 
 def odometry_scale(

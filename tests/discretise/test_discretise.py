@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pipeline.discretise import (
@@ -16,6 +16,7 @@ from pipeline.discretise import (
     ahead_ranges,
     discretise,
     odometry_scale,
+    reference,
     sonar_rounds,
 )
 from pipeline.model.params import Action, Report
@@ -206,9 +207,11 @@ def sonar(odometry, walls=WALLS, period_s=0.04):
     return [RayBatch(times, np.zeros(n), np.zeros(n), mount, ranges, np.full(n, 5.0), sonar_rounds(sensor), laser=False)]
 
 
+@settings(deadline=None)  # the first call compiles the kernel
 @given(st.lists(st.integers(0, 7), max_size=60))
 def test_a_round_of_the_ring_ends_where_a_sonar_fires_again(sensor: list[int]) -> None:
     rounds = sonar_rounds(np.array(sensor, dtype=np.int64))
+    assert (rounds == reference.sonar_rounds(np.array(sensor, dtype=np.int64))).all()
     assert (np.diff(rounds) >= 0).all() and (np.diff(rounds) <= 1).all()
     for r in np.unique(rounds):
         fired = np.array(sensor)[rounds == r]

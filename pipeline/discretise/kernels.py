@@ -1,0 +1,506 @@
+"""Compiled per-beam and per-sample loops of the discretiser: one pass over each scan.
+
+Each kernel does the numeric work of one numpy function of `reference` in a single loop
+over the rays (or odometry samples), without the temporaries: the robot's pose in the
+segment frame is computed once per distinct ray time (a laser scan's beams share it), the
+cosine and sine of a beam's angle once per beam position (the beams of a scanner repeat
+from scan to scan), and a ray's direction to the axis by the angle-sum rule from those.
+The results agree with the reference to rounding (a few units in the last place); the
+reports are identical (tests/discretise/test_reference.py). Evidence goes out as counts;
+what the counts mean is decided outside, in plain numpy and Python (`front.front_codes`,
+`reports.make_reports`), shared with the reference.
+
+Rays come in time order, the rays of one scan (or sonar round) together.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "expand_scans",
+    "ray_poses",
+    "scan_features",
+    "wall_histogram",
+    "evidence_pass",
+    "grid_low_pass",
+    "integrate_motion",
+    "ring_rounds",
+]
+
+TWO_PI = 2.0 * math.pi
+BEAM_CACHE = 4096
+"""Beam positions per scan whose direction cosines are remembered."""
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def expand_scans(
+    counts: np.ndarray,
+    t_ns: np.ndarray,
+    angle_min_rad: np.ndarray,
+    angle_increment_rad: np.ndarray,
+    range_min_m: np.ndarray,
+    range_max_m: np.ndarray,
+    mount_x_m: np.ndarray,
+    mount_y_m: np.ndarray,
+    mount_yaw_rad: np.ndarray,
+    flat_ranges_m: np.ndarray,
+    first_id: int,
+) -> tuple:
+    """Laser scans (per scan, shape (S,); `flat_ranges_m` every beam of every scan in
+    order, shape (R,)) -> rays (t_ns, origin x, origin y, angle, range (NaN outside
+    [range_min, range_max)), max range, scan id), shapes (R,)."""
+    n = len(flat_ranges_m)
+    t = np.empty(n, dtype=np.int64)
+    ox = np.empty(n)
+    oy = np.empty(n)
+    angle = np.empty(n)
+    rng = np.empty(n)
+    rmax = np.empty(n)
+    scan = np.empty(n, dtype=np.int64)
+    k = 0
+    for i in range(len(counts)):
+        a0 = np.float64(angle_min_rad[i])
+        inc = np.float64(angle_increment_rad[i])
+        lo = np.float64(range_min_m[i])
+        hi = np.float64(range_max_m[i])
+        for beam in range(counts[i]):
+            r = np.float64(flat_ranges_m[k])
+            t[k] = t_ns[i]
+            ox[k] = mount_x_m[i]
+            oy[k] = mount_y_m[i]
+            angle[k] = (a0 + beam * inc) + mount_yaw_rad[i]
+            rng[k] = r if (np.isfinite(r) and r >= lo and r < hi) else np.nan
+            rmax[k] = hi
+            scan[k] = first_id + i
+            k += 1
+    return t, ox, oy, angle, rng, rmax, scan
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def ray_poses(
+    ray_t_ns: np.ndarray,
+    odo_t_ns: np.ndarray,
+    odo_x_m: np.ndarray,
+    odo_y_m: np.ndarray,
+    odo_yaw_rad: np.ndarray,
+    sample_segment: np.ndarray,
+    sample_s_m: np.ndarray,
+    sample_ref_rad: np.ndarray,
+) -> tuple:
+    """The robot at each ray's time in the frame of its segment: segment, s (m along the
+    axis) and heading off the axis (rad), shapes (R,), interpolating the odometry."""
+    n_rays, n = len(ray_t_ns), len(odo_t_ns)
+    seg = np.empty(n_rays, dtype=np.int64)
+    s_m = np.empty(n_rays)
+    dev = np.empty(n_rays)
+    last_t = np.int64(0)
+    for k in range(n_rays):
+        t = ray_t_ns[k]
+        if k > 0 and t == last_t:
+            seg[k], s_m[k], dev[k] = seg[k - 1], s_m[k - 1], dev[k - 1]
+            continue
+        last_t = t
+        i = np.searchsorted(odo_t_ns, t, side="right") - 1
+        i = min(max(i, 0), n - 1)
+        j = min(i + 1, n - 1)
+        span = float(odo_t_ns[j] - odo_t_ns[i])
+        w = (t - odo_t_ns[i]) / span if span > 0 else 0.0
+        w = min(max(w, 0.0), 1.0)
+        x = odo_x_m[i] + w * (odo_x_m[j] - odo_x_m[i])
+        y = odo_y_m[i] + w * (odo_y_m[j] - odo_y_m[i])
+        yaw = odo_yaw_rad[i] + w * (odo_yaw_rad[j] - odo_yaw_rad[i])
+        ref = sample_ref_rad[i]
+        seg[k] = sample_segment[i]
+        s_m[k] = sample_s_m[i] + (x - odo_x_m[i]) * math.cos(ref) + (y - odo_y_m[i]) * math.sin(ref)
+        dev[k] = yaw - ref
+    return seg, s_m, dev
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _wrap(angle: float) -> float:
+    """The angle in (-pi, pi]."""
+    while angle > math.pi:
+        angle -= TWO_PI
+    while angle <= -math.pi:
+        angle += TWO_PI
+    return angle
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _beam_cos_sin(k: int, run_start: int, angle: float, cache: np.ndarray) -> tuple:
+    """cos and sin of ray k's angle, remembered per position in its scan (cache: shape
+    (BEAM_CACHE, 3), rows angle, cos, sin)."""
+    pos = k - run_start
+    if pos < BEAM_CACHE:
+        if cache[pos, 0] == angle:
+            return cache[pos, 1], cache[pos, 2]
+        c, s = math.cos(angle), math.sin(angle)
+        cache[pos, 0], cache[pos, 1], cache[pos, 2] = angle, c, s
+        return c, s
+    return math.cos(angle), math.sin(angle)
+
+
+def new_beam_cache() -> np.ndarray:
+    """An empty cache for `_beam_cos_sin` (NaN angles match nothing)."""
+    return np.full((BEAM_CACHE, 3), np.nan)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def scan_features(
+    origin_x_m: np.ndarray,
+    origin_y_m: np.ndarray,
+    angle_rad: np.ndarray,
+    range_m: np.ndarray,
+    scan: np.ndarray,
+    ray_t_ns: np.ndarray,
+    ahead_rad: float,
+    cache: np.ndarray,
+) -> tuple:
+    """Per laser scan, in one pass over its beams: the orientation of its walls modulo 90
+    degrees (time, alpha, resultant; see `grid.grid_observations`) and the median range
+    straight ahead (has-ahead flag, time of its first ray, median), shapes (S,)."""
+    n = len(scan)
+    n_scans = 0
+    for k in range(n):
+        if k == 0 or scan[k] != scan[k - 1]:
+            n_scans += 1
+    t_first = np.empty(n_scans, dtype=np.int64)
+    alpha = np.zeros(n_scans)
+    resultant = np.zeros(n_scans)
+    has_ahead = np.zeros(n_scans, dtype=np.bool_)
+    ahead_t = np.zeros(n_scans, dtype=np.int64)
+    ahead_m = np.zeros(n_scans)
+    buffer = np.empty(max(n, 1))
+    g = -1
+    run_start = 0
+    zr = zi = wsum = 0.0
+    n_ahead = 0
+    px_prev = py_prev = 0.0
+    for k in range(n + 1):
+        if k == n or k == 0 or scan[k] != scan[k - 1]:
+            if g >= 0:  # close scan g
+                if wsum > 0:
+                    resultant[g] = math.hypot(zr, zi) / wsum
+                alpha[g] = math.atan2(zi, zr) / 4.0
+                if n_ahead > 0:
+                    has_ahead[g] = True
+                    ahead_m[g] = np.median(buffer[:n_ahead])
+            if k == n:
+                break
+            g += 1
+            run_start = k
+            t_first[g] = ray_t_ns[k]
+            zr = zi = wsum = 0.0
+            n_ahead = 0
+        r = range_m[k]
+        hit = np.isfinite(r)
+        c, s = _beam_cos_sin(k, run_start, angle_rad[k], cache)
+        px = origin_x_m[k] + r * c
+        py = origin_y_m[k] + r * s
+        if hit and k > run_start and np.isfinite(range_m[k - 1]):
+            dx, dy = px - px_prev, py - py_prev
+            length = math.hypot(dx, dy)
+            if length > 0.02 and length < 0.4 and r < 10.0:
+                # length * exp(4i * atan2(dy, dx)), as a power of the unit vector
+                ux, uy = dx / length, dy / length
+                c2, s2 = ux * ux - uy * uy, 2.0 * ux * uy
+                zr += length * (c2 * c2 - s2 * s2)
+                zi += length * (2.0 * c2 * s2)
+                wsum += length
+        px_prev, py_prev = px, py
+        if hit and abs(_wrap(angle_rad[k])) <= ahead_rad:
+            if n_ahead == 0:
+                ahead_t[g] = ray_t_ns[k]
+            buffer[n_ahead] = r + origin_x_m[k]
+            n_ahead += 1
+    return t_first, alpha, resultant, has_ahead, ahead_t, ahead_m
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def wall_histogram(
+    seg: np.ndarray,
+    dev: np.ndarray,
+    origin_x_m: np.ndarray,
+    origin_y_m: np.ndarray,
+    angle_rad: np.ndarray,
+    range_m: np.ndarray,
+    scan: np.ndarray,
+    axis_tolerance_rad: float,
+    perpendicular_rad: float,
+    along_m: float,
+    edges_m: np.ndarray,
+    hist: np.ndarray,
+    cache: np.ndarray,
+) -> None:
+    """Count, per segment, side and lateral-distance bin (`hist`: shape (segments, 2,
+    len(edges_m) - 1)), the hits of rays near-perpendicular to the axis within `along_m`
+    along, taken on the axis."""
+    n = len(seg)
+    quarter = 0.5 * math.pi
+    top = edges_m[-1]
+    run_start = 0
+    last_dev = np.nan
+    cd = sd = 0.0
+    for k in range(n):
+        if k > 0 and scan[k] != scan[k - 1]:
+            run_start = k
+        if abs(dev[k]) > axis_tolerance_rad or not np.isfinite(range_m[k]):
+            continue
+        d = dev[k]
+        if d != last_dev:
+            cd, sd, last_dev = math.cos(d), math.sin(d), d
+        phi = _wrap(angle_rad[k] + d)
+        if not abs(abs(phi) - quarter) < perpendicular_rad:
+            continue
+        ca, sa = _beam_cos_sin(k, run_start, angle_rad[k], cache)
+        o_al = origin_x_m[k] * cd - origin_y_m[k] * sd
+        o_lat = origin_x_m[k] * sd + origin_y_m[k] * cd
+        r = range_m[k]
+        al = o_al + r * (ca * cd - sa * sd)
+        lat = o_lat + r * (sa * cd + ca * sd)
+        if abs(al) < along_m and abs(lat) < top:
+            side = 0 if lat > 0 else 1
+            b = np.searchsorted(edges_m, abs(lat), side="right") - 1
+            b = min(max(b, 0), len(edges_m) - 2)
+            hist[seg[k], side, b] += 1.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def evidence_pass(
+    seg: np.ndarray,
+    s_m: np.ndarray,
+    dev: np.ndarray,
+    origin_x_m: np.ndarray,
+    origin_y_m: np.ndarray,
+    angle_rad: np.ndarray,
+    range_m: np.ndarray,
+    max_range_m: np.ndarray,
+    scan: np.ndarray,
+    laser: bool,
+    axis_tolerance_rad: float,
+    side_min_rad: float,
+    side_max_rad: float,
+    open_margin_m: float,
+    reach_m: float,
+    bin_m: float,
+    sonar_open_sin: float,
+    front_wall_m: float,
+    ahead_rad: float,
+    front_half_m: float,
+    n_front_bins: int,
+    s_lo: np.ndarray,
+    n_bins: np.ndarray,
+    offset: np.ndarray,
+    wall_m: np.ndarray,
+    open_count: np.ndarray,
+    closed_count: np.ndarray,
+    cache: np.ndarray,
+) -> tuple:
+    """One pass over a batch of rays: open and closed counts beside the way (added to
+    `open_count`, `closed_count`: shape (2, bins)) and, per scan and segment ("group": a
+    sonar round cut where a turn starts a new segment), the front grid of closed and open
+    counts across the way at `front_wall_m` (shape (2, groups, n_front_bins)).
+
+    Returns the groups' first ray, segment, s and on-axis flag, shapes (G,), and the grid.
+    A group's rays are placed as seen from where its first ray was taken.
+    """
+    n = len(seg)
+    n_groups = 0
+    for k in range(n):
+        if k == 0 or scan[k] != scan[k - 1] or seg[k] != seg[k - 1]:
+            n_groups += 1
+    first = np.empty(n_groups, dtype=np.int64)
+    grid = np.zeros((2, n_groups, n_front_bins))
+    g = -1
+    run_start = 0
+    last_dev = np.nan
+    cd = sd = 0.0
+    s_first = 0.0
+    for k in range(n):
+        if k == 0 or scan[k] != scan[k - 1]:
+            run_start = k
+        if k == 0 or scan[k] != scan[k - 1] or seg[k] != seg[k - 1]:
+            g += 1
+            first[g] = k
+            s_first = s_m[k]
+        d = dev[k]
+        on_axis = abs(d) <= axis_tolerance_rad
+        if not on_axis and abs(dev[first[g]]) > axis_tolerance_rad:
+            continue  # neither side evidence nor a front report that is kept
+        if d != last_dev:
+            cd, sd, last_dev = math.cos(d), math.sin(d), d
+        ca, sa = _beam_cos_sin(k, run_start, angle_rad[k], cache)
+        phi = _wrap(angle_rad[k] + d)
+        cos_p = ca * cd - sa * sd
+        sin_p = sa * cd + ca * sd
+        hit = np.isfinite(range_m[k])
+        r = range_m[k] if hit else max_range_m[k]
+        o_al = origin_x_m[k] * cd - origin_y_m[k] * sd
+        o_lat = origin_x_m[k] * sd + origin_y_m[k] * cd
+        sk = seg[k]
+        # beside the way
+        a = abs(phi)
+        if on_axis and a >= side_min_rad and a <= side_max_rad:
+            side = 0 if phi > 0 else 1
+            sign = 1.0 if side == 0 else -1.0
+            depth = wall_m[sk, side] + open_margin_m
+            al_end = o_al + r * cos_p
+            lat_abs = sign * (o_lat + r * sin_p)
+            s_side = np.nan
+            target = closed_count
+            if hit and lat_abs < depth - 0.05 and lat_abs > 0.05 and abs(al_end) <= reach_m:
+                s_side = s_m[k] + al_end
+            else:
+                t_cross = (depth - sign * o_lat) / abs(sin_p)
+                al_cross = o_al + t_cross * cos_p
+                if (
+                    t_cross > 0
+                    and t_cross <= r
+                    and (not hit or lat_abs > depth + 0.05)
+                    and abs(al_cross) <= reach_m
+                    and (laser or abs(cos_p) <= sonar_open_sin)
+                ):
+                    s_side = s_m[k] + al_cross
+                    target = open_count
+            if not np.isnan(s_side):
+                b = int(math.floor((s_side - s_lo[sk]) / bin_m))
+                b = min(max(b, 0), n_bins[sk] - 1)
+                target[side, offset[sk] + b] += 1.0
+        # ahead, from where the group's first ray was taken
+        if a < ahead_rad:
+            o_al_f = o_al + (s_m[k] - s_first)
+            al_end = o_al_f + r * cos_p
+            lat_end = o_lat + r * sin_p
+            if hit and al_end > 0.05 and al_end <= front_wall_m + 0.1 and abs(lat_end) < front_half_m:
+                b = min(max(int((lat_end + front_half_m) / bin_m), 0), n_front_bins - 1)
+                grid[0, g, b] += 1.0
+            t_depth = (front_wall_m - o_al_f) / cos_p
+            lat_cross = o_lat + t_depth * sin_p
+            if (
+                t_depth > 0
+                and t_depth <= r
+                and (not hit or r > t_depth + 0.3)
+                and abs(lat_cross) < front_half_m
+            ):
+                b = min(max(int((lat_cross + front_half_m) / bin_m), 0), n_front_bins - 1)
+                grid[1, g, b] += 1.0
+    return first, grid
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def grid_low_pass(rotor: np.ndarray, weight: np.ndarray, gain: float) -> np.ndarray:
+    """Circular low-pass of the grid's 90-degree-periodic orientation: `rotor` is
+    exp(4i g) per observation, `weight` its resultant; returns the filtered rotors."""
+    out = np.empty(len(rotor), dtype=np.complex128)
+    if len(rotor) == 0:
+        return out
+    z = rotor[0]
+    for k in range(len(rotor)):
+        z = (1 - gain * weight[k]) * z + gain * weight[k] * rotor[k]
+        out[k] = z
+    return out
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def integrate_motion(
+    x_m: np.ndarray,
+    y_m: np.ndarray,
+    yaw_rad: np.ndarray,
+    ref0_rad: float,
+    grid_at_rad: np.ndarray,
+    have_grid: np.ndarray,
+    use_grid: bool,
+    step_m: float,
+    turn_rad: float,
+    axis_tolerance_rad: float,
+    drift_gain_per_m: float,
+    forward: int,
+    turn_left: int,
+    turn_right: int,
+) -> tuple:
+    """Odometry -> steps along a reference heading (see `motion.segment_motion`).
+
+    Returns per step (sample index, action, segment, s, off-axis flag) and per sample
+    (segment, s, reference heading), and the number of segments.
+    """
+    n = len(x_m)
+    quarter = 0.5 * math.pi
+    sample_segment = np.zeros(n, dtype=np.int64)
+    sample_s = np.zeros(n)
+    sample_ref = np.zeros(n)
+    steps = [(0, 0, 0, 0.0, False)]  # (sample, action, segment, s, off axis); typed by this
+    steps.pop()
+    ref = ref0_rad
+    segment, s, acc = 0, 0.0, 0.0
+    off_axis_m = 0.0
+    for k in range(n):
+        if k > 0:
+            dx = x_m[k] - x_m[k - 1]
+            dy = y_m[k] - y_m[k - 1]
+            ds = dx * math.cos(ref) + dy * math.sin(ref)
+            s += ds
+            acc += ds
+            dist = math.hypot(dx, dy)
+            dev = yaw_rad[k] - ref
+            if abs(dev) > axis_tolerance_rad:
+                off_axis_m += dist
+            while acc >= step_m:
+                acc -= step_m
+                steps.append((k, forward, segment, s - acc, off_axis_m > 0.5 * step_m))
+                off_axis_m = 0.0
+            while abs(dev) > turn_rad:
+                if acc >= 0.5 * step_m:
+                    steps.append((k, forward, segment, s - acc + step_m, False))
+                turn = turn_left if dev > 0 else turn_right
+                ref += quarter if dev > 0 else -quarter
+                segment += 1
+                s, acc = 0.0, 0.0
+                steps.append((k, turn, segment, 0.0, False))
+                dev = yaw_rad[k] - ref
+            if abs(dev) < axis_tolerance_rad:
+                if use_grid and have_grid[k]:
+                    g = grid_at_rad[k]
+                    ref = g + quarter * round((ref - g) / quarter)
+                elif dist > 0:
+                    ref += drift_gain_per_m * dist * dev
+        sample_segment[k] = segment
+        sample_s[k] = s
+        sample_ref[k] = ref
+    if n > 0 and acc >= 0.5 * step_m:  # the log ends mid-metre: round as at a turn
+        steps.append((n - 1, forward, segment, s - acc + step_m, False))
+    n_steps = len(steps)
+    step_k = np.empty(n_steps, dtype=np.int64)
+    step_action = np.empty(n_steps, dtype=np.int8)
+    step_segment = np.empty(n_steps, dtype=np.int64)
+    step_s = np.empty(n_steps)
+    step_off = np.empty(n_steps, dtype=np.bool_)
+    for i in range(n_steps):
+        step_k[i], step_action[i], step_segment[i], step_s[i], step_off[i] = steps[i]
+    return (step_k, step_action, step_segment, step_s, step_off), sample_segment, sample_s, sample_ref, segment + 1
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def ring_rounds(sensor: np.ndarray, n_sensors: int) -> np.ndarray:
+    """Round ids of time-ordered sonar readings (`sensor`: 0..n_sensors-1): a round ends
+    where a transducer fires again (see `records.sonar_rounds`)."""
+    out = np.empty(len(sensor), dtype=np.int64)
+    fired = np.zeros(max(n_sensors, 1), dtype=np.bool_)
+    members = np.empty(max(n_sensors, 1), dtype=np.int64)
+    n_members = 0
+    round_id = 0
+    for i in range(len(sensor)):
+        key = sensor[i]
+        if fired[key]:
+            round_id += 1
+            for m in range(n_members):
+                fired[members[m]] = False
+            n_members = 0
+        fired[key] = True
+        members[n_members] = key
+        n_members += 1
+        out[i] = round_id
+    return out
