@@ -801,7 +801,8 @@ def linear_cost(sizes: BenchSizes, progress: Progress) -> Measurement:
 
 # --- the run --------------------------------------------------------------------------------
 
-BENCHMARKS = ("estep-floor", "hmmlearn", "memory", "grow-vs-bw", "ingest", "linear", "fleet")
+BENCHMARKS = ("estep-floor", "hmmlearn", "memory", "grow-vs-bw", "ingest", "linear", "fleet",
+              "discretise", "learn-day", "nightly-spread")
 
 
 # --- 7. the nightly fleet batch ---------------------------------------------------------------
@@ -893,6 +894,7 @@ def run_benchmarks(
         "ingest": lambda: ingest_vs_anyreader(sizes, workdir, progress),
         "linear": lambda: linear_cost(sizes, progress),
         "fleet": lambda: fleet_nights(sizes, workdir, progress),
+        **_day_benchmarks(sizes, workdir, progress),
     }
     results = []
     for name in names:
@@ -905,6 +907,16 @@ def run_benchmarks(
         progress(format_table([result]))
         results.append(result)
     return results
+
+
+def _day_benchmarks(sizes: BenchSizes, workdir: Path, progress: Progress) -> dict[str, Callable[[], Measurement]]:
+    from stages import bench_discretise as day  # noqa: PLC0415 (it imports this module)
+
+    return {
+        "discretise": lambda: day.discretise_vs_reference(sizes, workdir, progress),
+        "learn-day": lambda: day.learn_vs_anyreader(sizes, workdir, progress),
+        "nightly-spread": lambda: day.nightly_spread(sizes, workdir, progress),
+    }
 
 
 def format_table(results: Sequence[Measurement]) -> str:

@@ -26,6 +26,7 @@ import shutil
 import signal
 import time
 from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -159,12 +160,12 @@ def _register(con: duckdb.DuckDBPyConnection, site: str, logs: Sequence[FleetLog
     """Record logs not seen before (by content); their count. A log whose path, sizes and
     times are as recorded is known without reading it."""
     seen = set(con.execute("SELECT path, stat FROM fleet_logs WHERE site = ?", [site]).fetchall())
+    stats = [(log, tree_stat(log.path)) for log in logs]
+    unseen = [(log, stat) for log, stat in stats if (str(log.path), stat) not in seen]
+    with ThreadPoolExecutor(max(1, min(len(unseen), os.cpu_count() or 1))) as pool:  # hashlib frees the GIL
+        digests = list(pool.map(lambda item: tree_digest(item[0].path), unseen))
     new = 0
-    for log in logs:
-        stat = tree_stat(log.path)
-        if (str(log.path), stat) in seen:
-            continue
-        digest = tree_digest(log.path)
+    for (log, stat), digest in zip(unseen, digests, strict=True):
         known = con.execute("SELECT 1 FROM fleet_logs WHERE site = ? AND source_digest = ?", [site, digest]).fetchone()
         if known is None:
             con.execute(
@@ -347,8 +348,13 @@ def nightly(
     progress: Progress | None = None,
     wait: bool = False,
     distributed: bool = True,
+    timings: dict[str, float] | None = None,
 ) -> NightlyOutcome:
-    """Run the site's nightly batch over a fleet directory."""
+    """Run the site's nightly batch over a fleet directory; `timings` (if given) gets the
+    seconds of its phases: register, cluster (starting Dask), prepare (ingest and
+    discretise), learn."""
+    timings = {} if timings is None else timings
+    clock = time.perf_counter()
     say = progress or (lambda _: None)
     fleet_dir, catalog = fleet_dir.resolve(), catalog.resolve()  # the catalog outlives the working directory
     map_path = map_path or fleet_dir / "map.yaml"
@@ -367,6 +373,7 @@ def nightly(
             con = stack.enter_context(connect_catalog(catalog))
             con.execute(_SCHEMA)
             outcome.new_logs = _register(con, site, logs)
+            timings["register"], clock = time.perf_counter() - clock, time.perf_counter()
             _die_if_asked("registered")
             pending = con.execute(
                 "SELECT count(*) FROM fleet_logs WHERE site = ? AND status IN ('new', 'ready')", [site]).fetchone()[0]
@@ -376,9 +383,12 @@ def nightly(
                     from pipeline.fleet.cluster import DaskRunner, dask_client
 
                     client = stack.enter_context(dask_client(scheduler, workers))
+                timings["cluster"], clock = time.perf_counter() - clock, time.perf_counter()
                 _prepare_logs(con, site, workspace, client, outcome, say)
+                timings["prepare"], clock = time.perf_counter() - clock, time.perf_counter()
                 runner = DaskRunner(client) if client is not None else None
                 _learn_nights(con, site, topomap, workspace, settings, runner, outcome, say)
+                timings["learn"] = time.perf_counter() - clock
         if outcome.versions:
             register_runs(catalog, [workspace / site])
     return outcome

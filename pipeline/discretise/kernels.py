@@ -203,7 +203,7 @@ def scan_features(
         py = origin_y_m[k] + r * s
         if hit and k > run_start and np.isfinite(range_m[k - 1]):
             dx, dy = px - px_prev, py - py_prev
-            length = math.hypot(dx, dy)
+            length = math.sqrt(dx * dx + dy * dy)
             if length > 0.02 and length < 0.4 and r < 10.0:
                 # length * exp(4i * atan2(dy, dx)), as a power of the unit vector
                 ux, uy = dx / length, dy / length
