@@ -1,8 +1,9 @@
 """Stage `discretise`: an ingest directory -> one reports table per log (and counts).
 
-Reads each log's odometry in full (it is small) and streams its range data from Parquet
-in batches, three times over (grid orientation, wall distances, evidence), so the memory
-does not grow with the number of scans.
+Reads each log's odometry in full (it is small) and its range data from Parquet in
+batches, three times over (grid orientation, wall distances, evidence): from disk once,
+then from memory if the log's range data decodes to at most `KEEP_BYTES`, else from disk
+on every pass, so that the memory does not grow with the number of scans.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from pipeline.discretise import (
     discretise,
     sonar_rounds,
 )
-from pipeline.discretise.kernels import expand_scans
+from pipeline.discretise.records import ScanBatch
 from pipeline.errors import LogError
 from pipeline.model.params import Action, Report
 from pipeline.model.traces import Trace, traces_to_table
@@ -40,6 +41,9 @@ __all__ = [
 ]
 
 BATCH_ROWS = 2048
+KEEP_BYTES = 96 * 2**20
+"""A log whose range data decodes to at most this is read from disk once, not three
+times; a longer one streams from disk on every pass, in bounded memory."""
 SCAN_COLUMNS = [
     "t_ns", "frame_id", "angle_min_rad", "angle_increment_rad", "range_min_m", "range_max_m", "ranges_m",
 ]
@@ -82,24 +86,24 @@ def _mounts(log_dir: Path) -> dict[str, tuple[float, float, float]]:
     return {r["frame_id"]: (r["x_m"], r["y_m"], r["yaw_rad"]) for r in rows}
 
 
-def _scan_rays(batch: pa.RecordBatch, mounts: dict, first_id: int) -> RayBatch:
-    """A batch of laser scans as rays, expanded beam by beam in one compiled pass."""
+def _scans(batch: pa.RecordBatch, mounts: dict, first_id: int) -> ScanBatch:
+    """A batch of laser scans as the compiled discretiser reads it (no per-beam copies)."""
     ranges = batch.column("ranges_m")
     counts = pc.list_value_length(ranges).to_numpy(zero_copy_only=False).astype(np.int64)
     flat = pc.list_flatten(ranges).to_numpy(zero_copy_only=False)
     frames = batch.column("frame_id").to_pylist()
     mount = np.array([mounts.get(f, (0.0, 0.0, 0.0)) for f in frames], dtype=float).reshape(-1, 3)
     column = lambda name: batch.column(name).to_numpy(zero_copy_only=False)  # noqa: E731
-    t, ox, oy, angle, rng, rmax, scan = expand_scans(
-        counts, column("t_ns").astype(np.int64), column("angle_min_rad"), column("angle_increment_rad"),
-        column("range_min_m"), column("range_max_m"), mount[:, 0].copy(), mount[:, 1].copy(),
-        mount[:, 2].copy(), flat, first_id,
+    return ScanBatch(
+        t_ns=column("t_ns").astype(np.int64), origin_x_m=mount[:, 0], origin_y_m=mount[:, 1],
+        mount_yaw_rad=mount[:, 2], angle_min_rad=column("angle_min_rad"),
+        angle_increment_rad=column("angle_increment_rad"), range_min_m=column("range_min_m"),
+        range_max_m=column("range_max_m"), counts=counts, ranges_m=flat, first_id=first_id,
     )
-    return RayBatch(t, ox, oy, angle, rng, rmax, scan, laser=True)
 
 
 def _scan_rays_reference(batch: pa.RecordBatch, mounts: dict, first_id: int) -> RayBatch:
-    """`_scan_rays` as numpy over the batch: the discretise benchmark's baseline."""
+    """A batch of laser scans as rays, by numpy: the discretise benchmark's baseline."""
     ranges = batch.column("ranges_m")
     counts = pc.list_value_length(ranges).to_numpy(zero_copy_only=False).astype(np.int64)
     flat = pc.list_flatten(ranges).to_numpy(zero_copy_only=False).astype(float)
@@ -142,24 +146,38 @@ def _sonar_rays(batch: pa.RecordBatch, mounts: dict, first_id: int) -> RayBatch:
     )
 
 
-def ray_batches(log_dir: Path, reference: bool = False) -> Callable[[], Iterator[RayBatch]]:
+def ray_batches(log_dir: Path, reference: bool = False) -> Callable[[], Iterator[RayBatch | ScanBatch]]:
     """A function returning a fresh stream of the log's rays (laser if any, else sonar);
-    `reference`: laser scans expanded by the numpy baseline."""
+    `reference`: laser scans expanded by the numpy baseline, read from disk on every pass
+    as before the compiled discretiser."""
     mounts = _mounts(log_dir)
     scans, sonar = log_dir / "scans.parquet", log_dir / "ranges.parquet"
     if scans.exists() and pq.ParquetFile(scans).metadata.num_rows > 0:
-        path, convert, columns = scans, _scan_rays_reference if reference else _scan_rays, SCAN_COLUMNS
+        path, convert, columns = scans, _scan_rays_reference if reference else _scans, SCAN_COLUMNS
     elif sonar.exists() and pq.ParquetFile(sonar).metadata.num_rows > 0:
         path, convert, columns = sonar, _sonar_rays, None
     else:
         raise LogError(f"{log_dir}: no range data (scans.parquet or ranges.parquet)")
 
-    def stream() -> Iterator[RayBatch]:
-        first = 0
+    kept: list[RayBatch | ScanBatch] | None = None  # the whole log, if it fits in KEEP_BYTES
+
+    def stream() -> Iterator[RayBatch | ScanBatch]:
+        nonlocal kept
+        if kept is not None:
+            yield from kept
+            return
+        first, size = 0, 0
+        held: list[RayBatch | ScanBatch] | None = None if reference else []
         for batch in pq.ParquetFile(path).iter_batches(batch_size=BATCH_ROWS, columns=columns):
             rays = convert(batch, mounts, first)
             first += batch.num_rows
+            size += batch.nbytes
+            if held is not None:
+                held = held if size <= KEEP_BYTES else None
+                if held is not None:
+                    held.append(rays)
             yield rays
+        kept = held
 
     return stream
 

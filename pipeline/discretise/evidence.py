@@ -11,7 +11,15 @@ import numpy as np
 
 from pipeline.discretise import kernels
 from pipeline.discretise.front import AHEAD_RAD, FRONT_HALF_M, front_bins, front_codes
-from pipeline.discretise.records import Motion, Odometry, RayBatch
+from pipeline.discretise.records import (
+    Motion,
+    Odometry,
+    RayBatch,
+    ScanBatch,
+    Shots,
+    flat_ranges,
+    shots_of,
+)
 from pipeline.discretise.settings import DiscretiseSettings
 from pipeline.model.traces import NO_READING
 
@@ -80,15 +88,16 @@ def walls_from_histogram(hist: np.ndarray, n_segments: int, settings: Discretise
     return np.where(counts >= 3, wall, settings.side.default_wall_m)[:n_segments]
 
 
-def _poses(odometry: Odometry, motion: Motion, rays: RayBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _poses(odometry: Odometry, motion: Motion, shots: Shots) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The robot per shot: segment, s and heading off the axis."""
     return kernels.ray_poses(
-        rays.t_ns, odometry.t_ns, odometry.x_m, odometry.y_m, odometry.yaw_rad,
+        shots[0], odometry.t_ns, odometry.x_m, odometry.y_m, odometry.yaw_rad,
         motion.sample_segment, motion.sample_s_m, motion.sample_ref_rad,
     )
 
 
 def wall_distances(
-    odometry: Odometry, motion: Motion, batches: Iterable[RayBatch], settings: DiscretiseSettings
+    odometry: Odometry, motion: Motion, batches: Iterable[RayBatch | ScanBatch], settings: DiscretiseSettings
 ) -> np.ndarray:
     """The corridor's wall distance per segment and side: the median lateral distance of
     rays hitting near-perpendicular within 1.5 m along. Shape (segments, 2)."""
@@ -97,16 +106,17 @@ def wall_distances(
     for rays in batches:
         if len(rays) == 0:
             continue
-        seg, _, dev = _poses(odometry, motion, rays)
+        shots = shots_of(rays)
+        seg, _, dev = _poses(odometry, motion, shots)
         kernels.wall_histogram(
-            seg, dev, rays.origin_x_m, rays.origin_y_m, rays.angle_rad, rays.range_m, rays.scan,
-            settings.motion.axis_tolerance_rad, PERPENDICULAR_RAD, WALL_ALONG_M, WALL_EDGES_M, hist, cache,
+            shots, flat_ranges(rays), seg, dev, settings.motion.axis_tolerance_rad, PERPENDICULAR_RAD,
+            WALL_ALONG_M, WALL_EDGES_M, hist, cache,
         )
     return walls_from_histogram(hist, motion.n_segments, settings)
 
 
 def accumulate_evidence(
-    odometry: Odometry, motion: Motion, rays: RayBatch, evidence: Evidence
+    odometry: Odometry, motion: Motion, rays: RayBatch | ScanBatch, evidence: Evidence
 ) -> None:
     """Add one batch of rays to the open/closed bins and the front reports.
 
@@ -117,16 +127,16 @@ def accumulate_evidence(
     st = evidence.settings
     if len(rays) == 0:
         return
-    seg, s_m, dev = _poses(odometry, motion, rays)
-    group_key = rays.scan.astype(np.int64) * (motion.n_segments + 1) + seg
+    shots = shots_of(rays)
+    seg, s_m, dev = _poses(odometry, motion, shots)
+    group_key = shots[9] * (motion.n_segments + 1) + seg
     if (np.diff(group_key) < 0).any():  # rays not scan by scan: the reference's grouping
-        from pipeline.discretise import reference
+        from pipeline.discretise import reference  # noqa: PLC0415 (it imports this module)
 
-        reference.accumulate_evidence(odometry, motion, rays, evidence)
+        reference.accumulate_evidence(odometry, motion, rays.rays() if isinstance(rays, ScanBatch) else rays, evidence)
         return
     first, grid = kernels.evidence_pass(
-        seg, s_m, dev, rays.origin_x_m, rays.origin_y_m, rays.angle_rad, rays.range_m,
-        rays.max_range_m, rays.scan, rays.laser,
+        shots, flat_ranges(rays), seg, s_m, dev, rays.laser,
         st.motion.axis_tolerance_rad, st.side.side_min_rad, math.pi - st.side.side_min_rad,
         st.side.open_margin_m, st.side.reach_m, st.side.bin_m, math.sin(st.side.sonar_open_rad),
         st.front.front_wall_m, AHEAD_RAD, FRONT_HALF_M, front_bins(st),

@@ -9,7 +9,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.discretise import kernels
-from pipeline.discretise.records import Odometry, RayBatch
+from pipeline.discretise.records import (
+    Odometry,
+    RayBatch,
+    ScanBatch,
+    flat_ranges,
+    shots_of,
+)
 from pipeline.discretise.settings import DiscretiseSettings
 
 __all__ = ["GridTrack", "Observations", "grid_observations", "grid_track", "odometry_grid", "scan_features"]
@@ -20,25 +26,24 @@ LASER_AHEAD_RAD = math.radians(5.0)
 """A laser's range straight ahead is the median of its hits within this of the front."""
 
 
-def scan_features(rays: RayBatch) -> tuple[Observations, Observations]:
+def scan_features(rays: RayBatch | ScanBatch) -> tuple[Observations, Observations]:
     """A laser batch's grid observations (see `grid_observations`) and ranges straight
     ahead (see `scale.ahead_ranges`), in one compiled pass over its beams."""
     empty = np.zeros(0)
     if len(rays) == 0:
         return (empty.astype(np.int64), empty, empty), (empty.astype(np.int64), empty.astype(np.int64), empty)
-    if (np.diff(rays.scan) < 0).any():  # not scan by scan: the reference's grouping
-        from pipeline.discretise import reference
+    if isinstance(rays, RayBatch) and (np.diff(rays.scan) < 0).any():  # not scan by scan
+        from pipeline.discretise import reference  # noqa: PLC0415 (it imports this module)
 
         return reference.grid_observations(rays), reference.ahead_ranges(rays, DiscretiseSettings())
     t, alpha, resultant, has_ahead, ahead_t, ahead_m = kernels.scan_features(
-        rays.origin_x_m, rays.origin_y_m, rays.angle_rad, rays.range_m, rays.scan, rays.t_ns,
-        LASER_AHEAD_RAD, kernels.new_beam_cache(),
+        shots_of(rays), flat_ranges(rays), LASER_AHEAD_RAD, kernels.new_beam_cache()
     )
     ahead = (ahead_t[has_ahead], np.zeros(int(has_ahead.sum()), dtype=np.int64), ahead_m[has_ahead])
     return (t, alpha, resultant), ahead
 
 
-def grid_observations(rays: RayBatch) -> Observations:
+def grid_observations(rays: RayBatch | ScanBatch) -> Observations:
     """Orientation of the walls in each laser scan, modulo 90 degrees.
 
     Returns per scan (time, alpha, resultant): alpha in (-45, 45] degrees is the angle of

@@ -10,7 +10,9 @@ reports are identical (tests/discretise/test_reference.py). Evidence goes out as
 what the counts mean is decided outside, in plain numpy and Python (`front.front_codes`,
 `reports.make_reports`), shared with the reference.
 
-Rays come in time order, the rays of one scan (or sonar round) together.
+Rays come in time order, the rays of one scan (or sonar round) together, as "shots": a
+laser scan (its beams at angle_min + b * increment) or a single sonar reading, each with
+its time, origin, range limits and group (scan or round) id; see `records.shots_of`.
 """
 
 from __future__ import annotations
@@ -150,23 +152,27 @@ def new_beam_cache() -> np.ndarray:
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def scan_features(
-    origin_x_m: np.ndarray,
-    origin_y_m: np.ndarray,
-    angle_rad: np.ndarray,
-    range_m: np.ndarray,
-    scan: np.ndarray,
-    ray_t_ns: np.ndarray,
-    ahead_rad: float,
-    cache: np.ndarray,
-) -> tuple:
+def _beam(shots: tuple, i: int, b: int, flat_ranges_m: np.ndarray, k: int) -> tuple:
+    """Beam b of shot i (ray k of the batch): its angle in the robot frame, its range
+    (NaN outside [range_min, range_max)) and the range it stands for when NaN."""
+    _, _, _, a0, inc, yaw, lo, hi, rmax, _, _ = shots
+    angle = (a0[i] + b * inc[i]) + yaw[i]
+    r = np.float64(flat_ranges_m[k])
+    if not (np.isfinite(r) and r >= lo[i] and r < hi[i]):
+        r = np.nan
+    return angle, r, rmax[i]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def scan_features(shots: tuple, flat_ranges_m: np.ndarray, ahead_rad: float, cache: np.ndarray) -> tuple:
     """Per laser scan, in one pass over its beams: the orientation of its walls modulo 90
     degrees (time, alpha, resultant; see `grid.grid_observations`) and the median range
-    straight ahead (has-ahead flag, time of its first ray, median), shapes (S,)."""
-    n = len(scan)
+    straight ahead (has-ahead flag, time of its first ray, median), shapes (scans,)."""
+    t_ns, origin_x, origin_y, _, _, _, _, _, _, group, counts = shots
+    n_shots = len(counts)
     n_scans = 0
-    for k in range(n):
-        if k == 0 or scan[k] != scan[k - 1]:
+    for i in range(n_shots):
+        if i == 0 or group[i] != group[i - 1]:
             n_scans += 1
     t_first = np.empty(n_scans, dtype=np.int64)
     alpha = np.zeros(n_scans)
@@ -174,14 +180,14 @@ def scan_features(
     has_ahead = np.zeros(n_scans, dtype=np.bool_)
     ahead_t = np.zeros(n_scans, dtype=np.int64)
     ahead_m = np.zeros(n_scans)
-    buffer = np.empty(max(n, 1))
-    g = -1
-    run_start = 0
+    buffer = np.empty(max(len(flat_ranges_m), 1))
+    g, k, run_start = -1, 0, 0
     zr = zi = wsum = 0.0
     n_ahead = 0
     px_prev = py_prev = 0.0
-    for k in range(n + 1):
-        if k == n or k == 0 or scan[k] != scan[k - 1]:
+    prev_hit = False
+    for i in range(n_shots + 1):
+        if i == n_shots or i == 0 or group[i] != group[i - 1]:
             if g >= 0:  # close scan g
                 if wsum > 0:
                     resultant[g] = math.hypot(zr, zi) / wsum
@@ -189,46 +195,46 @@ def scan_features(
                 if n_ahead > 0:
                     has_ahead[g] = True
                     ahead_m[g] = np.median(buffer[:n_ahead])
-            if k == n:
+            if i == n_shots:
                 break
             g += 1
             run_start = k
-            t_first[g] = ray_t_ns[k]
+            t_first[g] = t_ns[i]
             zr = zi = wsum = 0.0
             n_ahead = 0
-        r = range_m[k]
-        hit = np.isfinite(r)
-        c, s = _beam_cos_sin(k, run_start, angle_rad[k], cache)
-        px = origin_x_m[k] + r * c
-        py = origin_y_m[k] + r * s
-        if hit and k > run_start and np.isfinite(range_m[k - 1]):
-            dx, dy = px - px_prev, py - py_prev
-            length = math.sqrt(dx * dx + dy * dy)
-            if length > 0.02 and length < 0.4 and r < 10.0:
-                # length * exp(4i * atan2(dy, dx)), as a power of the unit vector
-                ux, uy = dx / length, dy / length
-                c2, s2 = ux * ux - uy * uy, 2.0 * ux * uy
-                zr += length * (c2 * c2 - s2 * s2)
-                zi += length * (2.0 * c2 * s2)
-                wsum += length
-        px_prev, py_prev = px, py
-        if hit and abs(_wrap(angle_rad[k])) <= ahead_rad:
-            if n_ahead == 0:
-                ahead_t[g] = ray_t_ns[k]
-            buffer[n_ahead] = r + origin_x_m[k]
-            n_ahead += 1
+            prev_hit = False
+        for b in range(counts[i]):
+            angle, r, _ = _beam(shots, i, b, flat_ranges_m, k)
+            hit = np.isfinite(r)
+            c, s = _beam_cos_sin(k, run_start, angle, cache)
+            px = origin_x[i] + r * c
+            py = origin_y[i] + r * s
+            if hit and prev_hit:
+                dx, dy = px - px_prev, py - py_prev
+                length = math.sqrt(dx * dx + dy * dy)
+                if length > 0.02 and length < 0.4 and r < 10.0:
+                    # length * exp(4i * atan2(dy, dx)), as a power of the unit vector
+                    ux, uy = dx / length, dy / length
+                    c2, s2 = ux * ux - uy * uy, 2.0 * ux * uy
+                    zr += length * (c2 * c2 - s2 * s2)
+                    zi += length * (2.0 * c2 * s2)
+                    wsum += length
+            px_prev, py_prev, prev_hit = px, py, hit
+            if hit and abs(_wrap(angle)) <= ahead_rad:
+                if n_ahead == 0:
+                    ahead_t[g] = t_ns[i]
+                buffer[n_ahead] = r + origin_x[i]
+                n_ahead += 1
+            k += 1
     return t_first, alpha, resultant, has_ahead, ahead_t, ahead_m
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def wall_histogram(
+    shots: tuple,
+    flat_ranges_m: np.ndarray,
     seg: np.ndarray,
     dev: np.ndarray,
-    origin_x_m: np.ndarray,
-    origin_y_m: np.ndarray,
-    angle_rad: np.ndarray,
-    range_m: np.ndarray,
-    scan: np.ndarray,
     axis_tolerance_rad: float,
     perpendicular_rad: float,
     along_m: float,
@@ -238,48 +244,44 @@ def wall_histogram(
 ) -> None:
     """Count, per segment, side and lateral-distance bin (`hist`: shape (segments, 2,
     len(edges_m) - 1)), the hits of rays near-perpendicular to the axis within `along_m`
-    along, taken on the axis."""
-    n = len(seg)
+    along, taken on the axis. seg, dev: the robot per shot (`ray_poses`)."""
+    _, origin_x, origin_y, _, _, _, _, _, _, group, counts = shots
     quarter = 0.5 * math.pi
     top = edges_m[-1]
-    run_start = 0
-    last_dev = np.nan
-    cd = sd = 0.0
-    for k in range(n):
-        if k > 0 and scan[k] != scan[k - 1]:
+    k, run_start = 0, 0
+    for i in range(len(counts)):
+        if i == 0 or group[i] != group[i - 1]:
             run_start = k
-        if abs(dev[k]) > axis_tolerance_rad or not np.isfinite(range_m[k]):
+        d = dev[i]
+        if abs(d) > axis_tolerance_rad:
+            k += counts[i]
             continue
-        d = dev[k]
-        if d != last_dev:
-            cd, sd, last_dev = math.cos(d), math.sin(d), d
-        phi = _wrap(angle_rad[k] + d)
-        if not abs(abs(phi) - quarter) < perpendicular_rad:
-            continue
-        ca, sa = _beam_cos_sin(k, run_start, angle_rad[k], cache)
-        o_al = origin_x_m[k] * cd - origin_y_m[k] * sd
-        o_lat = origin_x_m[k] * sd + origin_y_m[k] * cd
-        r = range_m[k]
-        al = o_al + r * (ca * cd - sa * sd)
-        lat = o_lat + r * (sa * cd + ca * sd)
-        if abs(al) < along_m and abs(lat) < top:
-            side = 0 if lat > 0 else 1
-            b = np.searchsorted(edges_m, abs(lat), side="right") - 1
-            b = min(max(b, 0), len(edges_m) - 2)
-            hist[seg[k], side, b] += 1.0
+        cd, sd = math.cos(d), math.sin(d)
+        o_al = origin_x[i] * cd - origin_y[i] * sd
+        o_lat = origin_x[i] * sd + origin_y[i] * cd
+        for b in range(counts[i]):
+            angle, r, _ = _beam(shots, i, b, flat_ranges_m, k)
+            if np.isfinite(r):
+                phi = _wrap(angle + d)
+                if abs(abs(phi) - quarter) < perpendicular_rad:
+                    ca, sa = _beam_cos_sin(k, run_start, angle, cache)
+                    al = o_al + r * (ca * cd - sa * sd)
+                    lat = o_lat + r * (sa * cd + ca * sd)
+                    if abs(al) < along_m and abs(lat) < top:
+                        side = 0 if lat > 0 else 1
+                        j = np.searchsorted(edges_m, abs(lat), side="right") - 1
+                        j = min(max(j, 0), len(edges_m) - 2)
+                        hist[seg[i], side, j] += 1.0
+            k += 1
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def evidence_pass(
+    shots: tuple,
+    flat_ranges_m: np.ndarray,
     seg: np.ndarray,
     s_m: np.ndarray,
     dev: np.ndarray,
-    origin_x_m: np.ndarray,
-    origin_y_m: np.ndarray,
-    angle_rad: np.ndarray,
-    range_m: np.ndarray,
-    max_range_m: np.ndarray,
-    scan: np.ndarray,
     laser: bool,
     axis_tolerance_rad: float,
     side_min_rad: float,
@@ -300,94 +302,93 @@ def evidence_pass(
     closed_count: np.ndarray,
     cache: np.ndarray,
 ) -> tuple:
-    """One pass over a batch of rays: open and closed counts beside the way (added to
+    """One pass over a batch of shots: open and closed counts beside the way (added to
     `open_count`, `closed_count`: shape (2, bins)) and, per scan and segment ("group": a
     sonar round cut where a turn starts a new segment), the front grid of closed and open
     counts across the way at `front_wall_m` (shape (2, groups, n_front_bins)).
 
-    Returns the groups' first ray, segment, s and on-axis flag, shapes (G,), and the grid.
-    A group's rays are placed as seen from where its first ray was taken.
+    seg, s_m, dev: the robot per shot (`ray_poses`). Returns each group's first shot,
+    shape (G,), and the grid. A group's rays are placed as seen from its first shot.
     """
-    n = len(seg)
+    _, origin_x, origin_y, _, _, _, _, _, _, group, counts = shots
+    n_shots = len(counts)
     n_groups = 0
-    for k in range(n):
-        if k == 0 or scan[k] != scan[k - 1] or seg[k] != seg[k - 1]:
+    for i in range(n_shots):
+        if i == 0 or group[i] != group[i - 1] or seg[i] != seg[i - 1]:
             n_groups += 1
     first = np.empty(n_groups, dtype=np.int64)
     grid = np.zeros((2, n_groups, n_front_bins))
-    g = -1
-    run_start = 0
-    last_dev = np.nan
-    cd = sd = 0.0
-    s_first = 0.0
-    for k in range(n):
-        if k == 0 or scan[k] != scan[k - 1]:
+    g, k, run_start = -1, 0, 0
+    for i in range(n_shots):
+        if i == 0 or group[i] != group[i - 1]:
             run_start = k
-        if k == 0 or scan[k] != scan[k - 1] or seg[k] != seg[k - 1]:
+        if i == 0 or group[i] != group[i - 1] or seg[i] != seg[i - 1]:
             g += 1
-            first[g] = k
-            s_first = s_m[k]
-        d = dev[k]
+            first[g] = i
+        d = dev[i]
         on_axis = abs(d) <= axis_tolerance_rad
         if not on_axis and abs(dev[first[g]]) > axis_tolerance_rad:
+            k += counts[i]
             continue  # neither side evidence nor a front report that is kept
-        if d != last_dev:
-            cd, sd, last_dev = math.cos(d), math.sin(d), d
-        ca, sa = _beam_cos_sin(k, run_start, angle_rad[k], cache)
-        phi = _wrap(angle_rad[k] + d)
-        cos_p = ca * cd - sa * sd
-        sin_p = sa * cd + ca * sd
-        hit = np.isfinite(range_m[k])
-        r = range_m[k] if hit else max_range_m[k]
-        o_al = origin_x_m[k] * cd - origin_y_m[k] * sd
-        o_lat = origin_x_m[k] * sd + origin_y_m[k] * cd
-        sk = seg[k]
-        # beside the way
-        a = abs(phi)
-        if on_axis and a >= side_min_rad and a <= side_max_rad:
-            side = 0 if phi > 0 else 1
-            sign = 1.0 if side == 0 else -1.0
-            depth = wall_m[sk, side] + open_margin_m
-            al_end = o_al + r * cos_p
-            lat_abs = sign * (o_lat + r * sin_p)
-            s_side = np.nan
-            target = closed_count
-            if hit and lat_abs < depth - 0.05 and lat_abs > 0.05 and abs(al_end) <= reach_m:
-                s_side = s_m[k] + al_end
-            else:
-                t_cross = (depth - sign * o_lat) / abs(sin_p)
-                al_cross = o_al + t_cross * cos_p
+        cd, sd = math.cos(d), math.sin(d)
+        o_al = origin_x[i] * cd - origin_y[i] * sd
+        o_lat = origin_x[i] * sd + origin_y[i] * cd
+        o_al_front = o_al + (s_m[i] - s_m[first[g]])
+        sk = seg[i]
+        for b in range(counts[i]):
+            angle, range_m, max_range_m = _beam(shots, i, b, flat_ranges_m, k)
+            ca, sa = _beam_cos_sin(k, run_start, angle, cache)
+            k += 1
+            phi = _wrap(angle + d)
+            cos_p = ca * cd - sa * sd
+            sin_p = sa * cd + ca * sd
+            hit = np.isfinite(range_m)
+            r = range_m if hit else max_range_m
+            # beside the way
+            a = abs(phi)
+            if on_axis and a >= side_min_rad and a <= side_max_rad:
+                side = 0 if phi > 0 else 1
+                sign = 1.0 if side == 0 else -1.0
+                depth = wall_m[sk, side] + open_margin_m
+                al_end = o_al + r * cos_p
+                lat_abs = sign * (o_lat + r * sin_p)
+                s_side = np.nan
+                target = closed_count
+                if hit and lat_abs < depth - 0.05 and lat_abs > 0.05 and abs(al_end) <= reach_m:
+                    s_side = s_m[i] + al_end
+                else:
+                    t_cross = (depth - sign * o_lat) / abs(sin_p)
+                    al_cross = o_al + t_cross * cos_p
+                    if (
+                        t_cross > 0
+                        and t_cross <= r
+                        and (not hit or lat_abs > depth + 0.05)
+                        and abs(al_cross) <= reach_m
+                        and (laser or abs(cos_p) <= sonar_open_sin)
+                    ):
+                        s_side = s_m[i] + al_cross
+                        target = open_count
+                if not np.isnan(s_side):
+                    j = int(math.floor((s_side - s_lo[sk]) / bin_m))
+                    j = min(max(j, 0), n_bins[sk] - 1)
+                    target[side, offset[sk] + j] += 1.0
+            # ahead, from where the group's first shot was taken
+            if a < ahead_rad:
+                al_end = o_al_front + r * cos_p
+                lat_end = o_lat + r * sin_p
+                if hit and al_end > 0.05 and al_end <= front_wall_m + 0.1 and abs(lat_end) < front_half_m:
+                    j = min(max(int((lat_end + front_half_m) / bin_m), 0), n_front_bins - 1)
+                    grid[0, g, j] += 1.0
+                t_depth = (front_wall_m - o_al_front) / cos_p
+                lat_cross = o_lat + t_depth * sin_p
                 if (
-                    t_cross > 0
-                    and t_cross <= r
-                    and (not hit or lat_abs > depth + 0.05)
-                    and abs(al_cross) <= reach_m
-                    and (laser or abs(cos_p) <= sonar_open_sin)
+                    t_depth > 0
+                    and t_depth <= r
+                    and (not hit or r > t_depth + 0.3)
+                    and abs(lat_cross) < front_half_m
                 ):
-                    s_side = s_m[k] + al_cross
-                    target = open_count
-            if not np.isnan(s_side):
-                b = int(math.floor((s_side - s_lo[sk]) / bin_m))
-                b = min(max(b, 0), n_bins[sk] - 1)
-                target[side, offset[sk] + b] += 1.0
-        # ahead, from where the group's first ray was taken
-        if a < ahead_rad:
-            o_al_f = o_al + (s_m[k] - s_first)
-            al_end = o_al_f + r * cos_p
-            lat_end = o_lat + r * sin_p
-            if hit and al_end > 0.05 and al_end <= front_wall_m + 0.1 and abs(lat_end) < front_half_m:
-                b = min(max(int((lat_end + front_half_m) / bin_m), 0), n_front_bins - 1)
-                grid[0, g, b] += 1.0
-            t_depth = (front_wall_m - o_al_f) / cos_p
-            lat_cross = o_lat + t_depth * sin_p
-            if (
-                t_depth > 0
-                and t_depth <= r
-                and (not hit or r > t_depth + 0.3)
-                and abs(lat_cross) < front_half_m
-            ):
-                b = min(max(int((lat_cross + front_half_m) / bin_m), 0), n_front_bins - 1)
-                grid[1, g, b] += 1.0
+                    j = min(max(int((lat_cross + front_half_m) / bin_m), 0), n_front_bins - 1)
+                    grid[1, g, j] += 1.0
     return first, grid
 
 

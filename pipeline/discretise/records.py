@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.discretise.kernels import ring_rounds
+from pipeline.discretise.kernels import expand_scans, ring_rounds
 
-__all__ = ['Odometry', 'RayBatch', 'Motion', 'DiscreteReports', 'sonar_rounds']
+__all__ = ["DiscreteReports", "Motion", "Odometry", "RayBatch", "ScanBatch", "Shots", "flat_ranges", "shots_of", "sonar_rounds"]
 
 
 @dataclass(frozen=True)
@@ -60,6 +60,70 @@ class RayBatch:
 
     def __len__(self) -> int:
         return len(self.t_ns)
+
+
+@dataclass(frozen=True)
+class ScanBatch:
+    """Laser scans as logged, the compact form of a `RayBatch` (`rays()`): per scan, shapes
+    (S,), its time, the scanner's mounting (x, y, yaw in the robot frame), beam angles
+    (angle_min + b * increment), valid ranges [range_min, range_max) and beam count; per
+    beam, shape (R,), the ranges as logged. Scan ids count from `first_id`."""
+
+    t_ns: np.ndarray
+    origin_x_m: np.ndarray
+    origin_y_m: np.ndarray
+    mount_yaw_rad: np.ndarray
+    angle_min_rad: np.ndarray
+    angle_increment_rad: np.ndarray
+    range_min_m: np.ndarray
+    range_max_m: np.ndarray
+    counts: np.ndarray
+    ranges_m: np.ndarray
+    first_id: int = 0
+    laser = True
+
+    def __len__(self) -> int:
+        return len(self.ranges_m)
+
+    def rays(self) -> RayBatch:
+        """Every beam as a ray."""
+        t, ox, oy, angle, rng, rmax, scan = expand_scans(
+            self.counts, self.t_ns, self.angle_min_rad, self.angle_increment_rad, self.range_min_m,
+            self.range_max_m, self.origin_x_m, self.origin_y_m, self.mount_yaw_rad, self.ranges_m, self.first_id,
+        )
+        return RayBatch(t, ox, oy, angle, rng, rmax, scan, laser=True)
+
+
+Shots = tuple[np.ndarray, ...]
+"""A batch as the kernels read it, per shot (a scan, or one reading): time, origin x and
+y, first beam angle, angle increment, mounting yaw, valid range [lo, hi), range standing
+for no return, group (scan or round) id, beam count; see `kernels`."""
+
+
+def shots_of(batch: RayBatch | ScanBatch) -> Shots:
+    """The kernels' view of a batch: a scan batch as it is, a ray batch a shot per ray."""
+    if isinstance(batch, ScanBatch):
+        f = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+        return (
+            np.ascontiguousarray(batch.t_ns, dtype=np.int64), f(batch.origin_x_m), f(batch.origin_y_m),
+            f(batch.angle_min_rad), f(batch.angle_increment_rad), f(batch.mount_yaw_rad),
+            f(batch.range_min_m), f(batch.range_max_m), f(batch.range_max_m),
+            batch.first_id + np.arange(len(batch.counts), dtype=np.int64),
+            np.ascontiguousarray(batch.counts, dtype=np.int64),
+        )
+    n = len(batch)
+    zeros = np.zeros(n)
+    return (
+        np.ascontiguousarray(batch.t_ns, dtype=np.int64), np.asarray(batch.origin_x_m, dtype=np.float64),
+        np.asarray(batch.origin_y_m, dtype=np.float64), np.asarray(batch.angle_rad, dtype=np.float64), zeros, zeros,
+        np.full(n, -np.inf), np.full(n, np.inf), np.asarray(batch.max_range_m, dtype=np.float64),
+        np.asarray(batch.scan, dtype=np.int64), np.ones(n, dtype=np.int64),
+    )
+
+
+def flat_ranges(batch: RayBatch | ScanBatch) -> np.ndarray:
+    """The ranges of a batch's beams in order, as logged (scans) or as given (rays)."""
+    return batch.ranges_m if isinstance(batch, ScanBatch) else np.asarray(batch.range_m, dtype=np.float64)
 
 
 @dataclass(frozen=True)
