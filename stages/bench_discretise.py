@@ -37,6 +37,9 @@ QUICK_DAY_COVERAGE = 2
 PEAK_LEARN_MB = 453.0
 """Peak RSS of `growbw learn` on the two-hour laser log before the compiled discretiser."""
 NIGHT_LOGS = 20
+REFERENCE_ROUNDS = 2
+"""Rounds of (compiled, reference) timings, the best of each kept (a reference run is a
+minute; a shared machine's load comes and goes)."""
 
 
 def _day_coverage(sizes: BenchSizes) -> int:
@@ -70,7 +73,9 @@ def discretise_vs_reference(sizes: BenchSizes, workdir: Path, progress: Progress
     ingested = ingest_log(log, workdir / "discretise-ingested")
     directory = ingested.directory
     assert directory is not None, ingested.error
-    scans = int(ingested.rows.get("scans", 0))
+    import pyarrow.parquet as pq  # noqa: PLC0415
+
+    scans = pq.ParquetFile(directory / "scans.parquet").metadata.num_rows
 
     def compiled():  # noqa: ANN202
         return discretise(read_odometry(directory), ray_batches(directory))
@@ -79,8 +84,12 @@ def discretise_vs_reference(sizes: BenchSizes, workdir: Path, progress: Progress
         return discretise_reference(read_odometry(directory), ray_batches(directory, reference=True))
 
     compiled()  # load the kernels before timing
-    compiled_s, new = best_time(compiled, sizes.repeats)
-    reference_s, old = best_time(reference, 1)
+    compiled_s = reference_s = math.inf
+    for _ in range(REFERENCE_ROUNDS if sizes.repeats >= 3 else 1):  # interleaved: both see the same load
+        took, new = best_time(compiled, sizes.repeats)
+        compiled_s = min(compiled_s, took)
+        took, old = best_time(reference, 1)
+        reference_s = min(reference_s, took)
     progress(f"discretise: compiled {compiled_s:.2f} s, reference {reference_s:.2f} s ({scans} scans)")
     same = (
         new.odometry_scale == old.odometry_scale

@@ -26,6 +26,15 @@ at the end of a corridor), nothing when the way is open.
 
 Stretches a corridor map cannot explain (rooms, open areas, driving off the axes) are
 flagged not `usable`; learning leaves them out.
+
+Modules, in the order of the passes (`discretiser.discretise` runs them): `settings` (the
+thresholds, by concern), `records` (odometry, rays and scans, motion, reports), `scale`
+(the odometry's scale by the range ahead), `grid` (the building grid's orientation),
+`motion` (steps and segments), `evidence` (open and closed counts beside the way, wall
+distances, the front grid), `front` and `openings` (what the front grid and runs of open
+bins mean), `reports` (each step's reports and usability). The numeric work per beam and
+per sample is compiled (`kernels`); `reference` keeps the numpy implementation it
+replaced, the oracle the kernels are tested against.
 """
 
 from pipeline.discretise.discretiser import COMPILED, NumericPasses, discretise

@@ -67,6 +67,8 @@ class GridTrack:
 def grid_track(
     odometry: Odometry, obs: tuple[np.ndarray, np.ndarray, np.ndarray], settings: DiscretiseSettings
 ) -> GridTrack | None:
+    """The grid's orientation over time from the scans whose walls line up clearly
+    (resultant at least `grid_min_resultant`), low-passed; None with fewer than 3."""
     t, alpha, resultant = obs
     keep = resultant >= settings.motion.grid_min_resultant
     if keep.sum() < 3:

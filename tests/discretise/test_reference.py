@@ -37,3 +37,25 @@ def test_compiled_reports_are_the_references(tmp_path: Path, building: str, sens
     assert compiled.odometry_scale == reference.odometry_scale
     for name in ("t_ns", "actions", "reports", "usable"):
         np.testing.assert_array_equal(getattr(compiled, name), getattr(reference, name), err_msg=name)
+
+
+def test_a_log_too_big_to_keep_streams_from_disk_every_pass(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import pyarrow.parquet as pq
+
+    import stages.discretise as stage
+
+    base = EXAMPLES / "koenig96"
+    simulate_log(base / "map.yaml", base / "truth.csv", tmp_path / "run.mcap", seed=3, coverage=1)
+    directory = ingest_log(tmp_path / "run.mcap", tmp_path / "ingested").directory
+    odometry = read_odometry(directory)
+    reads = []
+    iter_batches = pq.ParquetFile.iter_batches
+    monkeypatch.setattr(pq.ParquetFile, "iter_batches", lambda self, *a, **k: reads.append(1) or iter_batches(self, *a, **k))
+    kept = discretise(odometry, ray_batches(directory))
+    assert len(reads) == 1  # read once, then from memory
+    monkeypatch.setattr(stage, "KEEP_BYTES", 0)
+    reads.clear()
+    streamed = discretise(odometry, ray_batches(directory))
+    assert len(reads) == 3
+    for name in ("t_ns", "actions", "reports", "usable"):
+        np.testing.assert_array_equal(getattr(kept, name), getattr(streamed, name), err_msg=name)
