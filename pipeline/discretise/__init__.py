@@ -33,8 +33,8 @@ thresholds, by concern), `records` (odometry, rays and scans, motion, reports), 
 `motion` (steps and segments), `evidence` (open and closed counts beside the way, wall
 distances, the front grid), `front` and `openings` (what the front grid and runs of open
 bins mean), `reports` (each step's reports and usability). The numeric work per beam and
-per sample is compiled (`kernels`); `reference` keeps the numpy implementation it
-replaced, the oracle the kernels are tested against.
+per sample is compiled (`kernels`, `time_kernels`); `reference` keeps the numpy
+implementation it replaced, the oracle the kernels are tested against.
 """
 
 from pipeline.discretise.discretiser import COMPILED, NumericPasses, discretise

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.discretise import kernels
+from pipeline.discretise import kernels, time_kernels
 from pipeline.discretise.records import (
     Odometry,
     RayBatch,
@@ -76,7 +76,7 @@ def grid_track(
     t, alpha, resultant = t[keep], alpha[keep], resultant[keep]
     yaw = np.interp(t, odometry.t_ns, odometry.yaw_rad)
     rotor = np.exp(4j * (yaw + alpha))
-    out = np.angle(kernels.grid_low_pass(rotor, resultant, settings.motion.grid_gain)) / 4.0
+    out = np.angle(time_kernels.grid_low_pass(rotor, resultant, settings.motion.grid_gain)) / 4.0
     return GridTrack(t, out)
 
 

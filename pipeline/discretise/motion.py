@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from pipeline.discretise import kernels
+from pipeline.discretise import time_kernels
 from pipeline.discretise.grid import GridTrack
 from pipeline.discretise.records import Motion, Odometry
 from pipeline.discretise.settings import DiscretiseSettings
@@ -40,7 +40,7 @@ def segment_motion(
     else:
         grid_at, have_grid = np.zeros(n), np.zeros(n, dtype=bool)
     m = settings.motion
-    steps, sample_segment, sample_s, sample_ref, n_segments = kernels.integrate_motion(
+    steps, sample_segment, sample_s, sample_ref, n_segments = time_kernels.integrate_motion(
         odometry.x_m, odometry.y_m, odometry.yaw_rad, ref0, grid_at, have_grid, grid is not None,
         m.step_m, m.turn_rad, m.axis_tolerance_rad, m.drift_gain_per_m,
         int(Action.FORWARD), int(Action.TURN_LEFT), int(Action.TURN_RIGHT),

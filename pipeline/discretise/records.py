@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.discretise.kernels import expand_scans, ring_rounds
+from pipeline.discretise.kernels import expand_scans
+from pipeline.discretise.time_kernels import ring_rounds
 
 __all__ = ["DiscreteReports", "Motion", "Odometry", "RayBatch", "ScanBatch", "Shots", "flat_ranges", "shots_of", "sonar_rounds"]
 

@@ -1,0 +1,127 @@
+"""Compiled loops over time: odometry integrated into steps, the grid's orientation
+low-passed over scans, a sonar ring's readings grouped into rounds (see `kernels` for the
+loops over beams). Each is the loop of a numpy or Python function of `reference`."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["grid_low_pass", "integrate_motion", "ring_rounds"]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def grid_low_pass(rotor: np.ndarray, weight: np.ndarray, gain: float) -> np.ndarray:
+    """Circular low-pass of the grid's 90-degree-periodic orientation: `rotor` is
+    exp(4i g) per observation, `weight` its resultant; returns the filtered rotors."""
+    out = np.empty(len(rotor), dtype=np.complex128)
+    if len(rotor) == 0:
+        return out
+    z = rotor[0]
+    for k in range(len(rotor)):
+        z = (1 - gain * weight[k]) * z + gain * weight[k] * rotor[k]
+        out[k] = z
+    return out
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def integrate_motion(
+    x_m: np.ndarray,
+    y_m: np.ndarray,
+    yaw_rad: np.ndarray,
+    ref0_rad: float,
+    grid_at_rad: np.ndarray,
+    have_grid: np.ndarray,
+    use_grid: bool,
+    step_m: float,
+    turn_rad: float,
+    axis_tolerance_rad: float,
+    drift_gain_per_m: float,
+    forward: int,
+    turn_left: int,
+    turn_right: int,
+) -> tuple:
+    """Odometry -> steps along a reference heading (see `motion.segment_motion`).
+
+    Returns per step (sample index, action, segment, s, off-axis flag) and per sample
+    (segment, s, reference heading), and the number of segments.
+    """
+    n = len(x_m)
+    quarter = 0.5 * math.pi
+    sample_segment = np.zeros(n, dtype=np.int64)
+    sample_s = np.zeros(n)
+    sample_ref = np.zeros(n)
+    steps = [(0, 0, 0, 0.0, False)]  # (sample, action, segment, s, off axis); typed by this
+    steps.pop()
+    ref = ref0_rad
+    segment, s, acc = 0, 0.0, 0.0
+    off_axis_m = 0.0
+    for k in range(n):
+        if k > 0:
+            dx = x_m[k] - x_m[k - 1]
+            dy = y_m[k] - y_m[k - 1]
+            ds = dx * math.cos(ref) + dy * math.sin(ref)
+            s += ds
+            acc += ds
+            dist = math.hypot(dx, dy)
+            dev = yaw_rad[k] - ref
+            if abs(dev) > axis_tolerance_rad:
+                off_axis_m += dist
+            while acc >= step_m:
+                acc -= step_m
+                steps.append((k, forward, segment, s - acc, off_axis_m > 0.5 * step_m))
+                off_axis_m = 0.0
+            while abs(dev) > turn_rad:
+                if acc >= 0.5 * step_m:
+                    steps.append((k, forward, segment, s - acc + step_m, False))
+                turn = turn_left if dev > 0 else turn_right
+                ref += quarter if dev > 0 else -quarter
+                segment += 1
+                s, acc = 0.0, 0.0
+                steps.append((k, turn, segment, 0.0, False))
+                dev = yaw_rad[k] - ref
+            if abs(dev) < axis_tolerance_rad:
+                if use_grid and have_grid[k]:
+                    g = grid_at_rad[k]
+                    ref = g + quarter * round((ref - g) / quarter)
+                elif dist > 0:
+                    ref += drift_gain_per_m * dist * dev
+        sample_segment[k] = segment
+        sample_s[k] = s
+        sample_ref[k] = ref
+    if n > 0 and acc >= 0.5 * step_m:  # the log ends mid-metre: round as at a turn
+        steps.append((n - 1, forward, segment, s - acc + step_m, False))
+    n_steps = len(steps)
+    step_k = np.empty(n_steps, dtype=np.int64)
+    step_action = np.empty(n_steps, dtype=np.int8)
+    step_segment = np.empty(n_steps, dtype=np.int64)
+    step_s = np.empty(n_steps)
+    step_off = np.empty(n_steps, dtype=np.bool_)
+    for i in range(n_steps):
+        step_k[i], step_action[i], step_segment[i], step_s[i], step_off[i] = steps[i]
+    return (step_k, step_action, step_segment, step_s, step_off), sample_segment, sample_s, sample_ref, segment + 1
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def ring_rounds(sensor: np.ndarray, n_sensors: int) -> np.ndarray:
+    """Round ids of time-ordered sonar readings (`sensor`: 0..n_sensors-1): a round ends
+    where a transducer fires again (see `records.sonar_rounds`)."""
+    out = np.empty(len(sensor), dtype=np.int64)
+    fired = np.zeros(max(n_sensors, 1), dtype=np.bool_)
+    members = np.empty(max(n_sensors, 1), dtype=np.int64)
+    n_members = 0
+    round_id = 0
+    for i in range(len(sensor)):
+        key = sensor[i]
+        if fired[key]:
+            round_id += 1
+            for m in range(n_members):
+                fired[members[m]] = False
+            n_members = 0
+        fired[key] = True
+        members[n_members] = key
+        n_members += 1
+        out[i] = round_id
+    return out
