@@ -22,6 +22,7 @@ discretise stages.
 from __future__ import annotations
 
 import contextlib
+import time
 from collections.abc import Callable
 from typing import Any
 from dataclasses import dataclass, field
@@ -170,8 +171,13 @@ def nightly(
     progress: Progress | None = None,
     wait: bool = False,
     distributed: bool = True,
+    timings: dict[str, float] | None = None,
 ) -> NightlyOutcome:
-    """Run the site's nightly batch over a fleet directory."""
+    """Run the site's nightly batch over a fleet directory; `timings` (if given) gets the
+    seconds of its phases: register, cluster (starting Dask), prepare (ingest and
+    discretise), learn."""
+    timings = {} if timings is None else timings
+    clock = time.perf_counter()
     say = progress or (lambda _: None)
     fleet_dir, catalog = fleet_dir.resolve(), catalog.resolve()  # the catalog outlives the working directory
     map_path = map_path or fleet_dir / "map.yaml"
@@ -190,6 +196,7 @@ def nightly(
             con = stack.enter_context(BriefConnection(catalog, say))  # held only while it writes
             con.execute(ledger.LEDGER_SCHEMA)
             outcome.new_logs = ledger.register_logs(con, site, logs)
+            timings["register"], clock = time.perf_counter() - clock, time.perf_counter()
             crash_point("registered")
             if ledger.pending_logs(con, site):
                 client = None
@@ -197,9 +204,12 @@ def nightly(
                     from pipeline.fleet.cluster import DaskRunner, dask_client  # noqa: PLC0415
 
                     client = stack.enter_context(dask_client(scheduler, workers, say))
+                timings["cluster"], clock = time.perf_counter() - clock, time.perf_counter()
                 _prepare_logs(con, site, workspace, client, outcome, say)
+                timings["prepare"], clock = time.perf_counter() - clock, time.perf_counter()
                 runner = DaskRunner(client) if client is not None else None
                 _learn_nights(con, site, topomap, workspace, settings, runner, outcome, say)
+                timings["learn"] = time.perf_counter() - clock
         for _, _, directory in outcome.versions:
             outcome.lengths.append(version_report(directory))
         if outcome.versions:

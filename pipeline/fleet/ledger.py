@@ -16,6 +16,7 @@ import fcntl
 import os
 import signal
 import time
+from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -106,12 +107,12 @@ def register_logs(con: duckdb.DuckDBPyConnection, site: str, logs: Sequence[Flee
     """Record logs not seen before (by content); their count. A log whose path, sizes and
     times are as recorded is known without reading it."""
     seen = set(con.execute("SELECT path, stat FROM fleet_logs WHERE site = ?", [site]).fetchall())
+    stats = [(log, tree_stat(log.path)) for log in logs]
+    unseen = [(log, stat) for log, stat in stats if (str(log.path), stat) not in seen]
+    with ThreadPoolExecutor(max(1, min(len(unseen), os.cpu_count() or 1))) as pool:  # hashlib frees the GIL
+        digests = list(pool.map(lambda item: tree_digest(item[0].path), unseen))
     new = 0
-    for log in logs:
-        stat = tree_stat(log.path)
-        if (str(log.path), stat) in seen:
-            continue
-        digest = tree_digest(log.path)
+    for (log, stat), digest in zip(unseen, digests, strict=True):
         known = con.execute("SELECT 1 FROM fleet_logs WHERE site = ? AND source_digest = ?", [site, digest]).fetchone()
         if known is None:
             con.execute(

@@ -9,6 +9,9 @@
 | `ingest`      | `ingest_log` against merely deserialising the log with rosbags           |
 | `linear`      | E-step time per step as the log grows 100-fold                           |
 | `fleet`       | `growbw nightly` on 1 and 2 Dask workers; night 5's learning vs night 1's |
+| `discretise`  | the compiled discretiser against its numpy reference, on a 2-hour log     |
+| `learn-day`   | `growbw learn` of a 2-hour log against a bare AnyReader read of it        |
+| `nightly-spread` | a night of 20 logs on 1 and 2 workers: ingest and discretise, and all  |
 
 A benchmark is a function `(sizes, workdir, progress) -> Measurement` in a module of its
 own (`stages.bench.harness` has the types); add it to `BENCHMARKS` to run it.
@@ -16,6 +19,7 @@ own (`stages.bench.harness` has the types); add it to `BENCHMARKS` to run it.
 
 from __future__ import annotations
 
+from stages.bench.day import discretise_vs_reference, learn_vs_anyreader, nightly_spread
 from stages.bench.estep_floor import estep_floor
 from stages.bench.fleet import fleet_nights
 from stages.bench.grow_vs_bw import grow_vs_bw
@@ -54,5 +58,8 @@ BENCHMARKS: dict[str, Benchmark] = {
     "ingest": ingest_vs_anyreader,
     "linear": linear_cost,
     "fleet": fleet_nights,
+    "discretise": discretise_vs_reference,
+    "learn-day": learn_vs_anyreader,
+    "nightly-spread": nightly_spread,
 }
 """Every benchmark by name, in the order `make bench` runs them."""
