@@ -12,7 +12,7 @@ from pipeline.discretise import grid as compiled_grid
 from pipeline.discretise import motion as compiled_motion
 from pipeline.discretise.evidence import Evidence
 from pipeline.discretise.grid import GridTrack, Observations, odometry_grid
-from pipeline.discretise.records import DiscreteReports, Motion, Odometry, RayBatch
+from pipeline.discretise.records import DiscreteReports, Motion, Odometry, RayBatch, ScanBatch
 from pipeline.discretise.reports import make_reports
 from pipeline.discretise.scale import ahead_ranges, odometry_scale
 from pipeline.discretise.settings import DiscretiseSettings
@@ -51,7 +51,7 @@ COMPILED = NumericPasses(
 
 def discretise(
     odometry: Odometry,
-    ray_batches: Sequence[RayBatch] | Callable[[], Iterable[RayBatch]],
+    ray_batches: Sequence[RayBatch | ScanBatch] | Callable[[], Iterable[RayBatch | ScanBatch]],
     settings: DiscretiseSettings | None = None,
     passes: NumericPasses = COMPILED,
 ) -> DiscreteReports:
@@ -64,7 +64,7 @@ def discretise(
         msg = "ray_batches: an iterator can be read only once; pass a sequence or a callable"
         raise TypeError(msg)
 
-    def batches() -> Iterator[RayBatch]:
+    def batches() -> Iterator[RayBatch | ScanBatch]:
         return iter(ray_batches()) if callable(ray_batches) else iter(ray_batches)
 
     obs, ahead = [], []

@@ -156,7 +156,7 @@ def _beam(shots: tuple, i: int, b: int, flat_ranges_m: np.ndarray, k: int) -> tu
     angle = (a0[i] + b * inc[i]) + yaw[i]
     r = np.float64(flat_ranges_m[k])
     if not (np.isfinite(r) and r >= lo[i] and r < hi[i]):
-        r = np.nan
+        r = np.float64(np.nan)
     return angle, r, rmax[i]
 
 

@@ -15,8 +15,8 @@ def openings(open_c: np.ndarray, closed_c: np.ndarray, bin_m: float, min_m: floa
     is_open = open_c > closed_c
     is_closed = (closed_c >= open_c) & (closed_c > 0)
     runs: list[tuple[int, int]] = []
-    start = None
-    last_open = None
+    start: int | None = None
+    last_open = 0
     for b in range(len(open_c)):
         if is_open[b]:
             if start is None:

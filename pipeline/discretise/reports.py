@@ -30,7 +30,7 @@ def make_reports(motion: Motion, evidence: Evidence) -> DiscreteReports:
                 continue
             s_steps = motion.step_s_m[in_seg]
             s0 = evidence.s_lo[seg]
-            for i, s in zip(in_seg, s_steps):
+            for i, s in zip(in_seg.tolist(), s_steps.tolist()):
                 a = int(np.floor((s - 0.5 * st.motion.step_m - s0) / st.side.bin_m))
                 b = int(np.ceil((s + 0.5 * st.motion.step_m - s0) / st.side.bin_m))
                 o, c = oc[max(a, 0) : max(b, 0)], cc[max(a, 0) : max(b, 0)]
@@ -46,10 +46,10 @@ def make_reports(motion: Motion, evidence: Evidence) -> DiscreteReports:
                 nearest = int(np.argmin(np.abs(s_steps - centre)))
                 if abs(s_steps[nearest] - centre) > st.side.attach_m:
                     continue
-                i = int(in_seg[nearest])
-                if extent > best.get(i, 0.0):
-                    best[i] = extent
-                    reports[i, col] = size_of(extent, st)
+                step = int(in_seg[nearest])
+                if extent > best.get(step, 0.0):
+                    best[step] = extent
+                    reports[step, col] = size_of(extent, st)
     # front
     if evidence.front_segment:
         fseg = np.concatenate(evidence.front_segment)

@@ -92,7 +92,11 @@ def _empty_sql(name: str) -> str:
 def _templates() -> tuple[str, dict[str, str], dict[str, str]]:
     """From schemas/views.sql: the complete-runs view, each template, and each table's template."""
     text = (SCHEMA_DIR / "views.sql").read_text()
-    complete = re.search(r"^-- view: growbw_complete_runs\n(?:--[^\n]*\n)*(.*?;)", text, flags=re.MULTILINE | re.DOTALL).group(1)
+    found = re.search(r"^-- view: growbw_complete_runs\n(?:--[^\n]*\n)*(.*?;)", text, flags=re.MULTILINE | re.DOTALL)
+    if found is None:
+        msg = f"{SCHEMA_DIR / 'views.sql'}: no growbw_complete_runs view"
+        raise RuntimeError(msg)
+    complete = found.group(1)
     templates, uses = {}, {}
     for kind, names, statement in re.findall(
         r"^-- template: (\w+)\n((?:--[^\n]*\n)*)(.*?;)", text, flags=re.MULTILINE | re.DOTALL
@@ -336,7 +340,8 @@ def register_runs(
         made = []
         for statement in _view_statements(find_tables(roots), every_table=False):
             con.execute(statement)
-            made.append(re.search(r'VIEW "?(\w+)"?', statement).group(1))
+            view = re.search(r'VIEW "?(\w+)"?', statement)
+            made.append(view.group(1) if view else statement)
         con.execute("COMMIT")
     for entry in queued:
         entry.unlink(missing_ok=True)

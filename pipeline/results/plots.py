@@ -165,9 +165,9 @@ def map_figure(
         x, y = xy[name]
         dot = ax.plot([x], [y], "o", color="black", ms=6)[0]
         dot.set_gid(f"node:{name}")
-        label = ax.text(x + 0.012 * span, y + 0.012 * span, name, fontsize=7, color="#37474f", fontweight="bold")
-        label.set_gid(f"nodelabel:{name}")
-        names.append(label)
+        name_text = ax.text(x + 0.012 * span, y + 0.012 * span, name, fontsize=7, color="#37474f", fontweight="bold")
+        name_text.set_gid(f"nodelabel:{name}")
+        names.append(name_text)
         for side in node.openings:
             ux, uy = side.unit
             door = ax.plot([x, x + ux * 0.03 * span], [y, y + uy * 0.03 * span], color="steelblue", lw=2)[0]
@@ -185,7 +185,7 @@ def map_figure(
     ax.set_title(title or f"{topomap.name}: learned lengths (colour: probability{marked})")
     ax.margins(0.08)
     fig.tight_layout()
-    renderer = fig.canvas.get_renderer()
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]  # the Agg canvas has one
     ax.apply_aspect()
     _place_labels(renderer, labels, [t.get_window_extent(renderer) for t in names])
     return fig

@@ -8,6 +8,7 @@ sides of each ratio alike.
 
 from __future__ import annotations
 
+import functools
 import math
 import shutil
 import time
@@ -103,7 +104,7 @@ def learn_vs_anyreader(sizes: BenchSizes, workdir: Path, progress: Progress) -> 
     map_path = EXAMPLES / "hospital" / "map.yaml"
     for sensor in ("laser", "sonar"):
         log = _day_log(workdir, sensor, coverage, progress)
-        reader_s, messages = best_time(lambda log=log: _anyreader_loop(log), 1)
+        reader_s, messages = best_time(functools.partial(_anyreader_loop, log), 1)
         learned = workdir / f"learn-{sensor}"
         shutil.rmtree(learned, ignore_errors=True)
         cmd = [*growbw_command(), "learn", str(log), "--map", str(map_path), "--out", str(learned), "--force",
