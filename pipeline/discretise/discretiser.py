@@ -75,7 +75,7 @@ def discretise(
     scale = 1.0
     if settings.scale.calibrate_odometry and ahead:
         joined = tuple(np.concatenate([a[i] for a in ahead]) for i in range(3))
-        scale = odometry_scale(odometry, joined, settings)  # type: ignore[arg-type]
+        scale = odometry_scale(odometry, joined, settings)
         if scale != 1.0:
             odometry = odometry.scaled(scale)
     grid = None
