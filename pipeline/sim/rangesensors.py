@@ -1,6 +1,6 @@
 """Range sensors of the simulated robot: a planar laser scanner and a ring of sonars.
 
-Both cast rays against the building's walls (`pipeline.sim.world.cast_rays`) from their mount
+Both cast rays against the building's walls (`pipeline.sim.rays.cast_rays`) from their mount
 on the robot (a pose in `base_link`: x forward, y left, yaw counter-clockwise), many
 readings at once.
 
@@ -21,7 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.sim.world import Walls, cast_rays, walls_near
+from pipeline.sim.geometry import Walls
+from pipeline.sim.rays import cast_rays, walls_near
 
 __all__ = [
     "Mount",

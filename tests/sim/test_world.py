@@ -12,20 +12,11 @@ from tests.helpers import EXAMPLES
 from pipeline.errors import TruthError
 from pipeline.model.topomap import Heading, load_map, parse_map
 from pipeline.model.truth import load_truth
-from pipeline.sim.world import (
-    CORRIDOR,
-    NODE,
-    OUTSIDE,
-    build_world,
-    cast_rays,
-    compass_of_yaw,
-    inside_any,
-    layout_nodes,
-    locate,
-    straight_runs,
-    union_boundary,
-    yaw_of_heading,
-)
+from pipeline.sim.frames import compass_of_yaw, yaw_of_heading
+from pipeline.sim.geometry import inside_any, union_boundary
+from pipeline.sim.layout import layout_nodes, straight_runs
+from pipeline.sim.rays import cast_rays
+from pipeline.sim.world import CORRIDOR, NODE, OUTSIDE, build_world, locate
 
 EXAMPLE_NAMES = ("koenig96", "hallway", "hospital")
 
