@@ -185,11 +185,14 @@ def simulate(
     coverage: Annotated[int, typer.Option(min=1, help="traversals of every corridor")] = 1,
     sensor: Annotated[str, typer.Option(help="laser or sonar")] = "laser",
     fmt: Annotated[str | None, typer.Option("--format", help="mcap, ros1, ros2db3 or ros2 (MCAP storage); default from LOG's name: .mcap, .bag, or a directory (ros2)")] = None,
+    profile: Annotated[str, typer.Option(help="the robot: default, worn-pioneer, room-visitor, keyframes or real")] = "default",
+    building: Annotated[str, typer.Option(help="how the building is drawn: plain, narrow, bends, rooms or real")] = "plain",
 ) -> None:
     """Drive the simulated robot through the building and write a real log (true route beside it)."""
     from stages.simulate import format_for, simulate_log
 
-    typer.echo(simulate_log(map_path, truth, out, seed, coverage, sensor, format_for(out, fmt)).line())
+    summary = simulate_log(map_path, truth, out, seed, coverage, sensor, format_for(out, fmt), profile=profile, building=building)
+    typer.echo(summary.line())
 
 
 @app.command()

@@ -1,7 +1,13 @@
 """`make matrix`: every example building x sensor x container, simulated, learned, scored.
 
     python -m stages.matrix [--seeds 3] [--coverage 1 2] [--buildings ...] [--sensors ...]
-        [--containers ...] [--jobs 2] [--json FILE]
+        [--containers ...] [--variants plain ...] [--profiles default ...] [--no-xy]
+        [--jobs 2] [--json FILE]
+
+`--variants` draws the buildings as real ones are (`pipeline.sim.variants`: narrow, bends,
+rooms, real) and `--profiles` drives other robots (`pipeline.sim.profiles`: worn-pioneer,
+room-visitor, keyframes, real): every variant x profile is a row; `--no-xy` learns without
+the map's sketch.
 
 Each run simulates a log with `growbw simulate`'s stage, learns it with `growbw learn`'s
 (ingest, discretise, GROW-BW) and scores it with `growbw evaluate`'s. Also checks that one
@@ -23,6 +29,8 @@ import pyarrow.parquet as pq
 from pipeline.learn.grow_bw import LearnSettings
 from pipeline.hashing import digest_strings
 from pipeline.tables import atomic_write_text
+from pipeline.sim.profiles import PROFILES
+from pipeline.sim.variants import BUILDINGS
 from stages.evaluate import evaluate_run
 from stages.learn import learn_inputs
 from stages.simulate import simulate_log
@@ -48,6 +56,9 @@ class MatrixRow:
     seconds: float
     reports_digest: str
     tables_digest: str
+    variant: str = "plain"
+    profile: str = "default"
+    use_xy: bool = True
 
 
 def _digest_tables(directory: Path, names: tuple[str, ...]) -> str:
@@ -59,14 +70,15 @@ def _digest_tables(directory: Path, names: tuple[str, ...]) -> str:
     return digest_strings(parts)[:16]
 
 
-def run_one(job: tuple[str, str, str, int, int, str]) -> MatrixRow:
-    building, sensor, container, coverage, seed, workdir = job
+def run_one(job: tuple) -> MatrixRow:
+    building, sensor, container, coverage, seed, workdir, *twin = job
+    variant, profile, use_xy = twin if twin else ("plain", "default", True)
     started = time.perf_counter()
     base = EXAMPLES / building
-    where = Path(workdir) / f"{building}-{sensor}-{container}-c{coverage}-s{seed}"
+    where = Path(workdir) / f"{building}-{variant}-{profile}-{sensor}-{container}-c{coverage}-s{seed}"
     log = where / f"run{SUFFIX[container]}"
-    simulate_log(base / "map.yaml", base / "truth.csv", log, seed, coverage, sensor, container)
-    learn_inputs([log], base / "map.yaml", where / "out", LearnSettings(seed=seed))
+    simulate_log(base / "map.yaml", base / "truth.csv", log, seed, coverage, sensor, container, profile=profile, building=variant)
+    learn_inputs([log], base / "map.yaml", where / "out", LearnSettings(seed=seed, use_xy=use_xy))
     ev = evaluate_run(where / "out", base / "truth.csv")
     usage = pq.read_table(where / "out" / "usage.parquet").to_pylist()[0]
     reports = next((where / "out" / "logs").glob("*/reports.parquet"))
@@ -76,14 +88,18 @@ def run_one(job: tuple[str, str, str, int, int, str]) -> MatrixRow:
         ev.group_mistakes, ev.max_error_m, usage["used_fraction"], runs["states"],
         time.perf_counter() - started,
         _digest_tables(reports.parent, ("reports",)), _digest_tables(where / "out", COMPARED),
+        variant, profile, use_xy,
     )
 
 
 def format_rows(rows: list[MatrixRow]) -> str:
-    lines = [f"{'building':<9} {'sensor':<6} {'cov':>3} | {'container':<8} | mistakes per seed (max error m) | used | identical"]
-    keys = sorted({(r.building, r.sensor, r.coverage) for r in rows})
-    for b, s, c in keys:
-        group = [r for r in rows if (r.building, r.sensor, r.coverage) == (b, s, c)]
+    twins = any((r.variant, r.profile) != ("plain", "default") for r in rows)
+    head = f"{'building':<9} {'variant':<7} {'profile':<12} " if twins else f"{'building':<9} "
+    lines = [f"{head}{'sensor':<6} {'cov':>3} | {'container':<8} | mistakes per seed (max error m) | used | identical"]
+    keys = sorted({(r.building, r.variant, r.profile, r.sensor, r.coverage) for r in rows})
+    for b, v, p, s, c in keys:
+        group = [r for r in rows if (r.building, r.variant, r.profile, r.sensor, r.coverage) == (b, v, p, s, c)]
+        name = f"{b:<9} {v:<7} {p:<12}" if twins else f"{b:<9}"
         for container in sorted({r.container for r in group}):
             rs = sorted((r for r in group if r.container == container), key=lambda r: r.seed)
             cells = " ".join(f"{r.corridor_mistakes}/{r.corridors}({r.max_error_m})" for r in rs)
@@ -93,12 +109,12 @@ def format_rows(rows: list[MatrixRow]) -> str:
                 and len({x.reports_digest for x in group if x.seed == r.seed}) == 1
                 for r in rs
             )
-            lines.append(f"{b:<9} {s:<6} {c:>3} | {container:<8} | {cells:<32} | {100 * used:3.0f}% | {'yes' if same else 'NO'}")
-    at2 = [r for r in rows if r.coverage == 2]
-    if at2:
-        worst = max(r.corridor_mistakes for r in at2)
-        lines.append(f"coverage 2: at most {worst} corridor mistake(s) per run; "
-                     f"largest error {max(r.max_error_m for r in at2)} m")
+            lines.append(f"{name} {s:<6} {c:>3} | {container:<8} | {cells:<32} | {100 * used:3.0f}% | {'yes' if same else 'NO'}")
+    for cov in sorted({r.coverage for r in rows}):
+        at = [r for r in rows if r.coverage == cov]
+        worst = max(r.corridor_mistakes for r in at)
+        lines.append(f"coverage {cov}: at most {worst} corridor mistake(s) per run; "
+                     f"largest error {max(r.max_error_m for r in at)} m")
     return "\n".join(lines)
 
 
@@ -109,14 +125,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--buildings", nargs="+", default=["koenig96", "hallway", "hospital"])
     parser.add_argument("--sensors", nargs="+", default=["laser", "sonar"])
     parser.add_argument("--containers", nargs="+", default=["mcap", "ros2db3", "ros1"])
+    parser.add_argument("--variants", nargs="+", default=["plain"], choices=list(BUILDINGS), help="building variants (pipeline.sim.variants)")
+    parser.add_argument("--profiles", nargs="+", default=["default"], choices=list(PROFILES), help="robot profiles (pipeline.sim.profiles)")
+    parser.add_argument("--no-xy", action="store_true", help="learn without the map's sketch coordinates")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--json", type=Path, help="also write the rows as JSON")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="growbw-matrix-") as workdir:
         jobs = [
-            (b, s, c, cov, seed, workdir)
-            for b in args.buildings for s in args.sensors for cov in args.coverage
-            for seed in range(1, args.seeds + 1) for c in args.containers
+            (b, s, c, cov, seed, workdir, v, p, not args.no_xy)
+            for b in args.buildings for v in args.variants for p in args.profiles for s in args.sensors
+            for cov in args.coverage for seed in range(1, args.seeds + 1) for c in args.containers
         ]
         with ProcessPoolExecutor(args.jobs) as pool:
             rows = list(pool.map(run_one, jobs))

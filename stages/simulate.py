@@ -20,7 +20,8 @@ import pyarrow as pa
 from pipeline.errors import GrowbwError
 from pipeline.logs.writer import FORMATS, LogWriter
 from pipeline.sim.rangesensors import SonarRing
-from pipeline.sim.robot import draw_robot
+from pipeline.sim.profiles import robot_profile
+from pipeline.sim.variants import building_variant
 from pipeline.sim.simulator import (
     SENSORS,
     Event,
@@ -38,7 +39,7 @@ from pipeline.sim.simulator import (
 from pipeline.tables import table_schema, write_table
 from pipeline.model.topomap import Heading, load_map
 from pipeline.model.truth import load_truth
-from pipeline.sim.world import CORRIDOR, World, build_world
+from pipeline.sim.world import CORRIDOR, REGION, World, build_world
 
 __all__ = [
     "format_for", "ROUTE_SCHEMA", "SimulationSummary", "route_path_for", "write_events", "route_table", "simulate_log"]
@@ -116,14 +117,22 @@ def write_events(writer: LogWriter, events: Iterable[Event], settings: Simulatio
 
 
 def route_table(world: World, truth: Iterable[TruePoses]) -> pa.Table:
-    """The true route as a table (`ROUTE_SCHEMA`), from the truth of every chunk."""
+    """The true route as a table (`ROUTE_SCHEMA`), from the truth of every chunk. Off the
+    map, `kind` says room, alcove, open (an open area) or bend (a diagonal bend's passage)
+    and `region` names it (`NODE:SIDE` behind a node's opening, `NODE:open`, `NODE:bend`)."""
     parts = list(truth)
     cat = {name: np.concatenate([getattr(p, name) for p in parts]) for name in TruePoses.__dataclass_fields__}
-    kind = cat["kind"]
+    kind, index = cat["kind"], cat["index"]
     names = np.array([*world.node_names, *world.corridor_names, ""], dtype=object)
+    on_map = (kind >= 0) & (kind != REGION)
     offset = np.where(kind == CORRIDOR, len(world.node_names), 0)
-    place = names[np.where(kind < 0, len(names) - 1, cat["index"] + offset)]
-    kind_names = np.array(["outside", "node", "corridor"], dtype=object)[kind + 1]
+    place = names[np.where(on_map, index + offset, len(names) - 1)]
+    region_kinds = np.array([r.kind for r in world.regions] + ["outside"], dtype=object)
+    region_names = np.array([r.name for r in world.regions] + [""], dtype=object)
+    in_region = kind == REGION
+    at = np.where(in_region, index, len(world.regions))
+    kind_names = np.array(["outside", "node", "corridor", "outside"], dtype=object)[kind + 1]
+    kind_names = np.where(in_region, region_kinds[at], kind_names)
     headings = np.array([h.name for h in Heading], dtype=object)[cat["heading"]]
     position = cat["position_m"]
     columns = [
@@ -132,9 +141,10 @@ def route_table(world: World, truth: Iterable[TruePoses]) -> pa.Table:
         pa.array(cat["y_m"], pa.float64()),
         pa.array(cat["yaw_rad"], pa.float64()),
         pa.array(kind_names, pa.string()),
-        pa.array(place, pa.string(), mask=kind < 0),
+        pa.array(place, pa.string(), mask=~on_map),
         pa.array(position, pa.float64(), mask=kind != CORRIDOR),
         pa.array(headings, pa.string()),
+        pa.array(region_names[at], pa.string(), mask=~in_region),
     ]
     return pa.Table.from_arrays(columns, schema=ROUTE_SCHEMA)
 
@@ -194,22 +204,27 @@ def simulate_log(
     fmt: str = "mcap",
     robot_seed: int | None = None,
     dead_sonars: tuple[int, ...] = (),
+    profile: str = "default",
+    building: str = "plain",
 ) -> SimulationSummary:
     """Simulate the robot driving every corridor `coverage` times from a random start;
     write the log at `out_path` in container `fmt` and the true route beside it.
 
     `robot_seed` draws the robot's odometry errors apart from the run's seed, so that one
     machine can drive many runs (a fleet's robot, night after night); `dead_sonars` lists
-    transducers that have failed (they never hear an echo)."""
+    transducers that have failed (they never hear an echo); `profile` names the robot
+    (`pipeline.sim.profiles`) and `building` the way the building is drawn
+    (`pipeline.sim.variants`)."""
     started = time.perf_counter()
     _check_options(coverage, sensor, fmt)
+    robot_kind, variant = robot_profile(profile), building_variant(building)
     map_path, truth_path, out_path = Path(map_path), Path(truth_path), Path(out_path)
     topomap = load_map(map_path)
     truth = load_truth(truth_path, topomap)
     world_rng, plan_rng, run_rng = np.random.default_rng(seed).spawn(3)
-    world = build_world(topomap, truth, world_rng, source=str(truth_path))
-    settings = SimulationSettings(coverage=coverage, sensor=sensor, sonar=SonarRing(dead=tuple(dead_sonars)))
-    robot = draw_robot(np.random.default_rng(robot_seed)) if robot_seed is not None else None
+    world = build_world(topomap, truth, world_rng, source=str(truth_path), variant=variant)
+    settings = robot_kind.settings(SimulationSettings(coverage=coverage, sensor=sensor, sonar=SonarRing(dead=tuple(dead_sonars))))
+    robot = settings.odometry.draw(np.random.default_rng(robot_seed)) if robot_seed is not None else None
     sim = prepare(world, plan_rng, settings, robot)
     totals = _Totals()
     with LogWriter(out_path, fmt) as writer:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["OdometryErrors", "RobotModel", "DrivingStyle", "draw_robot"]
+__all__ = ["OdometryErrors", "OdometryRanges", "RobotModel", "DrivingStyle", "draw_robot"]
 
 
 @dataclass(frozen=True)
@@ -59,6 +59,20 @@ def draw_robot(
 
 
 @dataclass(frozen=True)
+class OdometryRanges:
+    """The ranges a robot's odometry errors are drawn from (`draw_robot`)."""
+
+    scale: tuple[float, float] = (0.01, 0.03)
+    yaw_bias_deg_per_m: tuple[float, float] = (0.1, 0.4)
+    turn_scale: tuple[float, float] = (0.005, 0.02)
+    wheel_noise_m: float = 0.002
+
+    def draw(self, rng: np.random.Generator) -> RobotModel:
+        """A robot with errors from these ranges."""
+        return draw_robot(rng, self.scale, self.yaw_bias_deg_per_m, self.turn_scale, self.wheel_noise_m)
+
+
+@dataclass(frozen=True)
 class DrivingStyle:
     """How the robot is driven: speeds, limits, and how often it does what."""
 
@@ -80,3 +94,9 @@ class DrivingStyle:
     heading_error_rad: float = 0.03
     turn_rate_noise_radps: float = 0.03
     settle_s: float = 1.0
+    room_visit_probability: float = 0.0
+    """Chance, on passing a node with a door, to drive into the room behind it and back."""
+    open_visit_probability: float = 0.0
+    """Chance, on passing a node with an open area beside it, to wander into the area."""
+    visit_points: tuple[int, int] = (1, 3)
+    visit_pause_s: tuple[float, float] = (1.0, 6.0)

@@ -22,7 +22,7 @@ from pipeline.sim.frames import compass_of_yaw, wrap_angle
 from pipeline.sim.motion import Trajectory, drive, pose_at
 from pipeline.sim.odometry import OdometrySamples, odometry_samples, sample_times, start_odometry
 from pipeline.sim.plans import StartPose, Step, draw_start, plan_route
-from pipeline.sim.robot import DrivingStyle, RobotModel, draw_robot
+from pipeline.sim.robot import DrivingStyle, OdometryRanges, RobotModel
 from pipeline.sim.routes import coverage_walk
 from pipeline.sim.world import World, locate
 
@@ -37,6 +37,7 @@ __all__ = [
     "ScanEvent",
     "RangeEvent",
     "Event",
+    "KeyframeGate",
     "prepare",
     "run",
     "mounts",
@@ -58,8 +59,14 @@ class SimulationSettings:
     odometry_period_ns: int = 50_000_000
     chunk_steps: int = 250
     style: DrivingStyle = field(default_factory=DrivingStyle)
+    odometry: OdometryRanges = field(default_factory=OdometryRanges)
     laser: LaserConfig = field(default_factory=LaserConfig)
     sonar: SonarRing = field(default_factory=SonarRing)
+    keyframe_m: float | None = None
+    """Record range data only at keyframes, as a SLAM logger does: a laser scan (or a
+    round of the sonar ring) once the robot has driven this far or turned `keyframe_rad`
+    since the last one; None records at the sensor's rate."""
+    keyframe_rad: float = 0.5
 
     def __post_init__(self) -> None:
         if self.sensor not in SENSORS:
@@ -88,7 +95,7 @@ def prepare(
     another day), its start, a route covering every corridor `settings.coverage` times,
     and the plan that drives it."""
     robot_rng, start_rng, route_rng, plan_rng = rng.spawn(4)
-    robot = robot if robot is not None else draw_robot(robot_rng)
+    robot = robot if robot is not None else settings.odometry.draw(robot_rng)
     start = draw_start(world, start_rng)
     route = coverage_walk(
         world.topomap, start.first_node, route_rng, times=settings.coverage, lengths=world.lengths_m
@@ -139,6 +146,7 @@ def run(sim: Simulation, rng: np.random.Generator, settings: SimulationSettings)
     walls = sim.world.walls
     laser, ring = settings.laser, settings.sonar
     state = start_odometry(t0, sim.start.yaw_rad)
+    gate = KeyframeGate(settings.keyframe_m, settings.keyframe_rad)
     for traj in drive(sim.plan, sim.start, settings.style, drive_rng, t0, settings.control_dt_ns, settings.chunk_steps):
         lo, hi = traj.start_ns, traj.stop_ns
         t_odo = sample_times(lo, hi, settings.odometry_period_ns, t0)
@@ -149,15 +157,50 @@ def run(sim: Simulation, rng: np.random.Generator, settings: SimulationSettings)
         sonar_t, sonar_i, sonar_r = empty_t, empty_t, np.empty(0)
         if settings.sensor == "laser":
             scan_t = sample_times(lo, hi, laser.period_ns, t0 + laser.offset_ns)
+            if gate.active:
+                scan_t = scan_t[gate.keep(traj, scan_t, np.ones(len(scan_t), dtype=bool))]
             x, y, yaw, _ = pose_at(traj, scan_t)
             scans = laser_scans(walls, x, y, yaw, laser, laser_rng)
         else:
             origin = t0 + ring.offset_ns
             sonar_t = sample_times(lo, hi, ring.period_ns, origin)
             sonar_i = ((sonar_t - origin) // ring.period_ns) % len(ring.angles_deg)
+            if gate.active:  # a round of the ring is kept or dropped as a whole
+                keep = gate.keep(traj, sonar_t, sonar_i == 0)
+                sonar_t, sonar_i = sonar_t[keep], sonar_i[keep]
             x, y, yaw, _ = pose_at(traj, sonar_t)
             sonar_r = sonar_ranges(walls, x, y, yaw, sonar_i, ring, sonar_rng)
         yield SimChunk(traj, odometry, truth, scan_t, scans, sonar_t, sonar_i, sonar_r)
+
+
+class KeyframeGate:
+    """Which range readings a keyframing logger keeps: a reading that starts a round is
+    kept when the robot has driven `every_m` or turned `every_rad` since the last kept
+    round; the rest of a round follows its start. State carries from chunk to chunk."""
+
+    def __init__(self, every_m: float | None, every_rad: float) -> None:
+        self.every_m, self.every_rad = every_m, every_rad
+        self.last: tuple[float, float] | None = None
+        self.keeping = False
+
+    @property
+    def active(self) -> bool:
+        return self.every_m is not None
+
+    def keep(self, traj: Trajectory, t_ns: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        """Mask of the readings at `t_ns` (in the chunk) to keep; `starts` marks round starts."""
+        _, _, yaw, s = pose_at(traj, t_ns)
+        keep = np.zeros(len(t_ns), dtype=bool)
+        for i in range(len(t_ns)):
+            if starts[i]:
+                due = self.last is None or (
+                    s[i] - self.last[0] >= self.every_m or abs(yaw[i] - self.last[1]) >= self.every_rad  # type: ignore[operator]
+                )
+                self.keeping = bool(due)
+                if due:
+                    self.last = (float(s[i]), float(yaw[i]))
+            keep[i] = self.keeping
+        return keep
 
 
 def _true_poses(world: World, traj: Trajectory, t_ns: np.ndarray) -> TruePoses:
