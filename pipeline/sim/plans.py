@@ -150,14 +150,13 @@ def _curve_points(world: World, corridor: str, a: np.ndarray, b: np.ndarray, ste
     return [world.centre_line(corridor, t) for t in np.linspace(ta, tb, n + 2)[1:-1]]
 
 
-def _visit_path(region: Region, node_xy: np.ndarray, rng: np.random.Generator, count: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Into an off-map region from its node and back: the points in, and the points out."""
+def _visit_spots(region: Region, node_xy: np.ndarray, rng: np.random.Generator, count: int) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Where a visit of an off-map region goes: a point just inside it, straight in from
+    the node through its entry, and `count` random spots in it."""
     away = region.entry_xy - node_xy
     away = away / max(1e-9, float(np.hypot(*away)))
     lo, hi = region.inner[:2], region.inner[2:]
-    inside = region.entry_xy + away * 0.6
-    spots = [lo + (hi - lo) * rng.random(2) for _ in range(count)]
-    return [region.entry_xy, inside, *spots], [inside, region.entry_xy, node_xy]
+    return region.entry_xy + away * 0.6, [lo + (hi - lo) * rng.random(2) for _ in range(count)]
 
 
 def plan_route(
@@ -202,17 +201,17 @@ def plan_route(
                 continue
             region = options[int(rng.integers(len(options)))]
             centre = world.xy(node)
-            inward, outward = _visit_path(region, centre, rng, int(rng.integers(style.visit_points[0], style.visit_points[1] + 1)))
+            inside, spots = _visit_spots(region, centre, rng, int(rng.integers(style.visit_points[0], style.visit_points[1] + 1)))
             flush()
-            steps.append(Rotate(_yaw_towards(centre, region.entry_xy)))
-            for q in inward:
-                add(q, float(rng.uniform(*style.speed_mps)) * 0.6)
-            flush()
-            steps.append(Pause(float(rng.uniform(*style.visit_pause_s))))
-            steps.append(Rotate(_yaw_towards(points[-1], outward[0])))
-            for q in outward:
-                add(q, float(rng.uniform(*style.speed_mps)) * 0.6)
-            flush()
+            # straight in through the door, spot to spot (a pause at the last), straight out
+            paths = [[region.entry_xy, inside], *([q] for q in spots), [inside], [region.entry_xy, centre]]
+            for j, path in enumerate(paths):
+                steps.append(Rotate(_yaw_towards(points[-1], path[0])))
+                for q in path:
+                    add(q, float(rng.uniform(*style.speed_mps)) * 0.6)
+                flush()
+                if j == len(spots):
+                    steps.append(Pause(float(rng.uniform(*style.visit_pause_s))))
             return True
         return False
 

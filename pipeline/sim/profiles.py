@@ -41,7 +41,7 @@ class RobotProfile:
 
 
 _WORN = OdometryRanges(scale=(0.02, 0.05), yaw_bias_deg_per_m=(2.0, 3.0), turn_scale=(0.01, 0.03))
-_VISITS = DrivingStyle(room_visit_probability=0.4, open_visit_probability=0.5, visit_points=(2, 4), visit_pause_s=(2.0, 8.0))
+_VISITS = DrivingStyle(room_visit_probability=0.2, open_visit_probability=0.5, visit_points=(1, 2), visit_pause_s=(1.0, 4.0))
 
 PROFILES: dict[str, RobotProfile] = {
     p.name: p
