@@ -26,11 +26,11 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
-from pipeline.learn.grow_bw import LearnSettings
 from pipeline.hashing import digest_strings
-from pipeline.tables import atomic_write_text
+from pipeline.learn.grow_bw import LearnSettings
 from pipeline.sim.profiles import PROFILES
 from pipeline.sim.variants import BUILDINGS
+from pipeline.tables import atomic_write_text
 from stages.evaluate import evaluate_run
 from stages.learn import learn_inputs
 from stages.simulate import simulate_log

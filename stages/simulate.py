@@ -19,9 +19,10 @@ import pyarrow as pa
 
 from pipeline.errors import GrowbwError
 from pipeline.logs.writer import FORMATS, LogWriter
-from pipeline.sim.rangesensors import SonarRing
+from pipeline.model.topomap import Heading, load_map
+from pipeline.model.truth import load_truth
 from pipeline.sim.profiles import robot_profile
-from pipeline.sim.variants import building_variant
+from pipeline.sim.rangesensors import SonarRing
 from pipeline.sim.simulator import (
     SENSORS,
     Event,
@@ -36,10 +37,9 @@ from pipeline.sim.simulator import (
     run,
     simulation_events,
 )
-from pipeline.tables import table_schema, write_table
-from pipeline.model.topomap import Heading, load_map
-from pipeline.model.truth import load_truth
+from pipeline.sim.variants import building_variant
 from pipeline.sim.world import CORRIDOR, REGION, World, build_world
+from pipeline.tables import table_schema, write_table
 
 __all__ = [
     "format_for", "ROUTE_SCHEMA", "SimulationSummary", "route_path_for", "write_events", "route_table", "simulate_log"]

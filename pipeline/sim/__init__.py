@@ -15,7 +15,15 @@ from pipeline.sim.rays import cast_rays
 from pipeline.sim.robot import DrivingStyle, OdometryErrors, RobotModel, draw_robot
 from pipeline.sim.routes import coverage_walk
 from pipeline.sim.sampling import sample_traces, true_model
-from pipeline.sim.simulator import Simulation, SimulationSettings, SimChunk, TruePoses, prepare, run, simulation_events
+from pipeline.sim.simulator import (
+    SimChunk,
+    Simulation,
+    SimulationSettings,
+    TruePoses,
+    prepare,
+    run,
+    simulation_events,
+)
 from pipeline.sim.world import World, WorldParams, build_world, locate
 
 __all__ = [

@@ -61,7 +61,7 @@ def grid_building(
     dx = rng.integers(lo, hi + 1, side - 1)
     dy = rng.integers(lo, hi + 1, side - 1)
     xs, ys = np.concatenate([[0], np.cumsum(dx)]), np.concatenate([[0], np.cumsum(dy)])
-    node = lambda i, j: f"N{i}_{j}"  # noqa: E731 (column i, row j)
+    node = lambda i, j: f"N{i}_{j}"
     edges: dict[str, tuple[str, str]] = {}
     kind: dict[str, tuple[str, int]] = {}
     for j in range(side):

@@ -49,7 +49,7 @@ class Trajectory:
         return int(self.t_ns[-1]) + self.dt_ns
 
 
-def _arc(x, y, yaw, v, w, tau):  # noqa: ANN001, ANN202 - scalar or array alike
+def _arc(x, y, yaw, v, w, tau):
     """Exact pose after `tau` s of constant twist from (x, y, yaw)."""
     half = w * tau / 2
     chord = v * tau * np.sinc(half / math.pi)

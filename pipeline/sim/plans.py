@@ -16,10 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.model.topomap import Heading
+from pipeline.sim.features import Region
 from pipeline.sim.frames import yaw_of_heading
 from pipeline.sim.robot import DrivingStyle
 from pipeline.sim.routes import corridor_between
-from pipeline.sim.features import Region
 from pipeline.sim.world import World
 
 __all__ = [

@@ -6,7 +6,7 @@ A profile is what differs between the robots of real logs that a learner must su
 |---|---|
 | `default` | today's simulated robot: heading drift 0.1-0.4 deg/m, scans at 10 Hz, never enters a room |
 | `worn-pioneer` | a worn Pioneer: heading drift 2-3 deg/m, distance 2-5 % off, turns 1-3 % off |
-| `room-visitor` | drives into the room behind a door at most doors it passes (about a third of its time in rooms) and wanders into open areas |
+| `room-visitor` | drives into the room behind a door at a fifth of the doors it passes and into open areas at half of them (about a third of its time off the map in the hallway) |
 | `keyframes` | range data only once a metre driven (or half a radian turned), as a SLAM logger keeps it |
 | `real` | all three at once, like the real logs that fail |
 
@@ -48,7 +48,7 @@ PROFILES: dict[str, RobotProfile] = {
     for p in (
         RobotProfile("default", "heading drift 0.1-0.4 deg/m, scans at 10 Hz, stays in the corridors"),
         RobotProfile("worn-pioneer", "heading drift 2-3 deg/m, distance 2-5 % and turns 1-3 % off", odometry=_WORN),
-        RobotProfile("room-visitor", "into the rooms through most doors it passes, and into open areas", style=_VISITS),
+        RobotProfile("room-visitor", "into the room at a fifth of the doors it passes, into open areas at half", style=_VISITS),
         RobotProfile("keyframes", "range data once a metre driven or half a radian turned", keyframe_m=1.0),
         RobotProfile("real", "worn odometry, room visits and keyframes at once", odometry=_WORN, style=_VISITS, keyframe_m=1.0),
     )

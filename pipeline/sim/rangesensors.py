@@ -123,7 +123,7 @@ def sensor_poses(
     return x_m + c * mount_x_m - s * mount_y_m, y_m + s * mount_x_m + c * mount_y_m, yaw_rad + mount_yaw_rad
 
 
-def _cast_batch(walls: Walls, ox: np.ndarray, oy: np.ndarray, angle: np.ndarray, max_range_m: float):  # noqa: ANN202
+def _cast_batch(walls: Walls, ox: np.ndarray, oy: np.ndarray, angle: np.ndarray, max_range_m: float):
     """Cast rays (shape (n, k)) from origins (n,) at angles (n, k), culling far walls."""
     box = (float(ox.min()), float(oy.min()), float(ox.max()), float(oy.max()))
     near = walls_near(walls, box, max_range_m)

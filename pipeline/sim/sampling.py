@@ -23,9 +23,9 @@ from pipeline.model.params import (
     factory_sensor_model,
 )
 from pipeline.model.pomdp import Pomdp, compile_pomdp
-from pipeline.sim.routes import corridor_between, coverage_walk
 from pipeline.model.topomap import Heading, TopoMap
 from pipeline.model.traces import Trace
+from pipeline.sim.routes import corridor_between, coverage_walk
 
 __all__ = ["SampledTrace", "true_model", "sample_trace", "sample_traces"]
 

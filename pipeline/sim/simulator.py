@@ -17,11 +17,22 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.sim.rangesensors import LaserConfig, Mount, SonarRing, laser_scans, sonar_ranges
 from pipeline.sim.frames import compass_of_yaw, wrap_angle
 from pipeline.sim.motion import Trajectory, drive, pose_at
-from pipeline.sim.odometry import OdometrySamples, odometry_samples, sample_times, start_odometry
+from pipeline.sim.odometry import (
+    OdometrySamples,
+    odometry_samples,
+    sample_times,
+    start_odometry,
+)
 from pipeline.sim.plans import StartPose, Step, draw_start, plan_route
+from pipeline.sim.rangesensors import (
+    LaserConfig,
+    Mount,
+    SonarRing,
+    laser_scans,
+    sonar_ranges,
+)
 from pipeline.sim.robot import DrivingStyle, OdometryRanges, RobotModel
 from pipeline.sim.routes import coverage_walk
 from pipeline.sim.world import World, locate

@@ -45,8 +45,8 @@ class BuildingVariant:
         return self.sagitta_m[1] <= 0 and self.bend_probability <= 0 and self.open_probability <= 0
 
 
-_NARROW = dict(params=WorldParams(corridor_width_m=(1.1, 1.1), door_width_m=(0.8, 0.9)), sagitta_m=(0.15, 0.4))
-_BENDS = dict(bend_probability=0.7, open_probability=0.5)
+_NARROW = {"params": WorldParams(corridor_width_m=(1.1, 1.1), door_width_m=(0.8, 0.9)), "sagitta_m": (0.15, 0.4)}
+_BENDS = {"bend_probability": 0.7, "open_probability": 0.5}
 _ROOMS = WorldParams(room_depth_m=(3.0, 5.0), room_width_m=(3.0, 5.0), alcove_probability=0.0)
 
 BUILDINGS: dict[str, BuildingVariant] = {

@@ -21,8 +21,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pipeline.model.topomap import TopoMap
-from pipeline.sim.geometry import XY, Rects, Walls, _in_rects, union_boundary
-from pipeline.sim.layout import WorldParams, check_layout, element_rects, layout_nodes, node_half_sizes, straight_runs
 from pipeline.sim.features import (
     Bend,
     Region,
@@ -35,6 +33,15 @@ from pipeline.sim.features import (
     opening_region,
     polygon_walls,
     rect_polygon,
+)
+from pipeline.sim.geometry import XY, Rects, Walls, _in_rects, union_boundary
+from pipeline.sim.layout import (
+    WorldParams,
+    check_layout,
+    element_rects,
+    layout_nodes,
+    node_half_sizes,
+    straight_runs,
 )
 from pipeline.sim.openings import place_opening
 from pipeline.sim.variants import BUILDINGS, BuildingVariant

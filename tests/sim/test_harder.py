@@ -13,7 +13,6 @@ import math
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from tests.helpers import EXAMPLES, tiny_map
 
 from pipeline.errors import GrowbwError
 from pipeline.model.topomap import load_map, parse_map
@@ -29,6 +28,7 @@ from pipeline.sim.simulator import SimulationSettings, prepare, run
 from pipeline.sim.variants import BUILDINGS, BuildingVariant, building_variant
 from pipeline.sim.world import CORRIDOR, NODE, REGION, build_world, locate
 from stages.simulate import simulate_log
+from tests.helpers import EXAMPLES, tiny_map
 
 
 def l_map():
@@ -165,7 +165,7 @@ def test_an_open_area_at_a_dead_end_is_seen_and_visited():
     areas = [r for r in world.regions if r.kind == "open"]
     assert {r.node for r in areas} == {"J0", "J1"}
     style = DrivingStyle(open_visit_probability=1.0)
-    sim, _, truth = true_poses(world, SimulationSettings(style=style), 5)
+    _, _, truth = true_poses(world, SimulationSettings(style=style), 5)
     regions = set(truth["index"][truth["kind"] == REGION])
     assert regions and all(world.regions[i].kind == "open" for i in regions)
 
@@ -181,7 +181,7 @@ def test_a_room_visit_leaves_through_the_door_and_comes_back_the_same_way():
     room = next(r for r in world.regions if r.kind == "room")
     style = DrivingStyle(room_visit_probability=1.0)
     for seed in range(4):
-        sim, _, truth = true_poses(world, SimulationSettings(style=style, coverage=2), seed)
+        _, _, truth = true_poses(world, SimulationSettings(style=style, coverage=2), seed)
         kind, index = truth["kind"], truth["index"]
         inside = kind == REGION
         if not inside.any():
@@ -219,7 +219,7 @@ def test_keyframes_record_range_data_once_a_metre(sensor):
     half a radian turned, and not much more than a metre apart while driving straight."""
     world = build_world(tiny_map((10, 10), openings=False), {"c0": 10, "c1": 10}, np.random.default_rng(0))
     settings = PROFILES["keyframes"].settings(SimulationSettings(sensor=sensor))
-    sim, chunks, _ = true_poses(world, settings, 2)
+    _, chunks, _ = true_poses(world, settings, 2)
     if sensor == "laser":
         t = np.concatenate([c.scan_t_ns for c in chunks])
     else:

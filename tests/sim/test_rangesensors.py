@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from tests.helpers import tiny_map
 
 from pipeline.sim.rangesensors import (
     LaserConfig,
@@ -17,6 +16,7 @@ from pipeline.sim.rangesensors import (
     sonar_ranges,
 )
 from pipeline.sim.world import World, build_world
+from tests.helpers import tiny_map
 
 N = 400  # readings per pose
 

@@ -6,14 +6,22 @@ import math
 
 import numpy as np
 import pytest
-from tests.helpers import tiny_map
 
 from pipeline.sim.motion import Trajectory, drive, pose_at
 from pipeline.sim.odometry import odometry_samples, sample_times, start_odometry
-from pipeline.sim.plans import Drive, Pause, Rotate, StartPose, draw_start, plan_route, route_corridors
+from pipeline.sim.plans import (
+    Drive,
+    Pause,
+    Rotate,
+    StartPose,
+    draw_start,
+    plan_route,
+    route_corridors,
+)
 from pipeline.sim.robot import DrivingStyle, OdometryErrors, RobotModel, draw_robot
 from pipeline.sim.routes import coverage_walk
 from pipeline.sim.world import CORRIDOR, build_world, locate
+from tests.helpers import tiny_map
 
 
 def concat(chunks: list[Trajectory]) -> Trajectory:

@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from tests.helpers import EXAMPLES
 
 from pipeline.errors import GrowbwError, TruthError
 from pipeline.logs.reader import open_log
@@ -26,6 +25,7 @@ from pipeline.sim.simulator import (
 )
 from pipeline.sim.world import build_world
 from stages.simulate import ROUTE_SCHEMA, format_for, route_path_for, simulate_log
+from tests.helpers import EXAMPLES
 
 SMALL_MAP = """\
 # small: an L of two corridors, a door opposite the corner's second corridor

@@ -7,7 +7,6 @@ import re
 
 import numpy as np
 import pytest
-from tests.helpers import EXAMPLES
 
 from pipeline.errors import TruthError
 from pipeline.model.topomap import Heading, load_map, parse_map
@@ -17,6 +16,7 @@ from pipeline.sim.geometry import inside_any, union_boundary
 from pipeline.sim.layout import layout_nodes, straight_runs
 from pipeline.sim.rays import cast_rays
 from pipeline.sim.world import CORRIDOR, NODE, OUTSIDE, build_world, locate
+from tests.helpers import EXAMPLES
 
 EXAMPLE_NAMES = ("koenig96", "hallway", "hospital")
 
