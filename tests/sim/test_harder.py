@@ -43,11 +43,16 @@ def l_map():
 
 
 def true_poses(world, settings, seed):
-    """The truth at every odometry sample of one simulated run, concatenated."""
+    """Where the robot truly was every 50 ms of one simulated run (no sensors simulated)."""
     sim = prepare(world, np.random.default_rng(seed), settings)
-    chunks = list(run(sim, np.random.default_rng(seed + 1), settings))
-    cat = {k: np.concatenate([getattr(c.truth, k) for c in chunks]) for k in ("t_ns", "x_m", "y_m", "kind", "index")}
-    return sim, chunks, cat
+    parts = []
+    for traj in drive(sim.plan, sim.start, settings.style, np.random.default_rng(seed + 1)):
+        t = sample_times(traj.start_ns, traj.stop_ns, 50_000_000)
+        x, y, _, _ = pose_at(traj, t)
+        place = locate(world, np.column_stack([x, y]))
+        parts.append((t, x, y, place.kind, place.index))
+    cat = {k: np.concatenate([p[i] for p in parts]) for i, k in enumerate(("t_ns", "x_m", "y_m", "kind", "index"))}
+    return sim, cat
 
 
 def in_free_space(walls: np.ndarray, xy: np.ndarray) -> bool:
@@ -116,7 +121,7 @@ def test_the_robot_follows_a_curved_corridor():
     variant = BuildingVariant("bow", "test", params=BUILDINGS["narrow"].params, sagitta_m=(0.35, 0.35))
     world = build_world(tiny_map((14,), openings=False), {"c0": 14}, np.random.default_rng(1), variant=variant)
     style = DrivingStyle(stop_probability=0.0, turn_around_probability=0.0, wobble_m=0.02, wobble_max_m=0.05)
-    _, _, truth = true_poses(world, SimulationSettings(style=style), 4)
+    _, truth = true_poses(world, SimulationSettings(style=style), 4)
     x, y = truth["x_m"], truth["y_m"]
     inside = (x > 2) & (x < 12)
     expected = centre_offset(world.sagitta_m["c0"], 14, x[inside])
@@ -149,7 +154,7 @@ def test_a_diagonal_bend_walls_off_the_corner_and_the_robot_cuts_it():
     assert seen[0, 0] < float(np.hypot(*(middle - b))) - 0.3
     settings = SimulationSettings(style=DrivingStyle(stop_probability=0.0, turn_around_probability=0.0))
     for seed in range(3):
-        sim, _, truth = true_poses(world, settings, seed)
+        sim, truth = true_poses(world, settings, seed)
         if "B" not in sim.route[1:-1]:
             continue
         near = np.hypot(truth["x_m"] - b[0], truth["y_m"] - b[1])
@@ -165,7 +170,7 @@ def test_an_open_area_at_a_dead_end_is_seen_and_visited():
     areas = [r for r in world.regions if r.kind == "open"]
     assert {r.node for r in areas} == {"J0", "J1"}
     style = DrivingStyle(open_visit_probability=1.0)
-    _, _, truth = true_poses(world, SimulationSettings(style=style), 5)
+    _, truth = true_poses(world, SimulationSettings(style=style), 5)
     regions = set(truth["index"][truth["kind"] == REGION])
     assert regions and all(world.regions[i].kind == "open" for i in regions)
 
@@ -181,7 +186,7 @@ def test_a_room_visit_leaves_through_the_door_and_comes_back_the_same_way():
     room = next(r for r in world.regions if r.kind == "room")
     style = DrivingStyle(room_visit_probability=1.0)
     for seed in range(4):
-        _, _, truth = true_poses(world, SimulationSettings(style=style, coverage=2), seed)
+        _, truth = true_poses(world, SimulationSettings(style=style, coverage=2), seed)
         kind, index = truth["kind"], truth["index"]
         inside = kind == REGION
         if not inside.any():
@@ -205,7 +210,7 @@ def test_room_visitor_spends_about_a_third_of_its_time_in_rooms():
     world = build_world(topomap, truth, np.random.default_rng(0), variant=building_variant("rooms"))
     in_rooms = []
     for seed in (0, 1):
-        _, _, poses = true_poses(world, PROFILES["room-visitor"].settings(), seed)
+        _, poses = true_poses(world, PROFILES["room-visitor"].settings(), seed)
         in_rooms.append(poses["kind"] == REGION)
     assert 0.25 <= float(np.mean(np.concatenate(in_rooms))) <= 0.5
 
@@ -219,7 +224,8 @@ def test_keyframes_record_range_data_once_a_metre(sensor):
     half a radian turned, and not much more than a metre apart while driving straight."""
     world = build_world(tiny_map((10, 10), openings=False), {"c0": 10, "c1": 10}, np.random.default_rng(0))
     settings = PROFILES["keyframes"].settings(SimulationSettings(sensor=sensor))
-    _, chunks, _ = true_poses(world, settings, 2)
+    sim = prepare(world, np.random.default_rng(2), settings)
+    chunks = list(run(sim, np.random.default_rng(3), settings))
     if sensor == "laser":
         t = np.concatenate([c.scan_t_ns for c in chunks])
     else:
