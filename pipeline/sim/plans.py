@@ -60,6 +60,8 @@ def draw_start(world: World, rng: np.random.Generator) -> StartPose:
     c = topomap.corridors[corridor]
     unit = np.asarray(c.heading.unit, dtype=float)
     xy = world.xy(c.start) + unit * position + np.array([-unit[1], unit[0]]) * jitter[0]
+    if corridor in world.sagitta_m:  # on the curve, not its chord
+        xy = xy + world.centre_line(corridor, position) - world.xy(c.start) - unit * position
     first = c.start if rng.random() < 0.5 else c.end
     return StartPose(xy, yaw, first, corridor)
 
