@@ -285,7 +285,7 @@ def test_unknown_profile_and_building_are_one_line_errors(tmp_path):
         building_variant("castle")
 
 
-@pytest.mark.parametrize("name", ["koenig96", "hallway", "hospital"])
+@pytest.mark.parametrize("name", ["koenig96", "hallway", "hospital", "square"])
 def test_every_example_building_can_be_drawn_like_a_real_one(name):
     """Each example building draws in every variant for several seeds, and the robot's start
     is always in free space (never in a corner a bend cut off)."""
