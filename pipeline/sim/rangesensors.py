@@ -1,6 +1,6 @@
 """Range sensors of the simulated robot: a planar laser scanner and a ring of sonars.
 
-Both cast rays against the building's walls (`pipeline.sim.world.cast_rays`) from their mount
+Both cast rays against the building's walls (`pipeline.sim.rays.cast_rays`) from their mount
 on the robot (a pose in `base_link`: x forward, y left, yaw counter-clockwise), many
 readings at once.
 
@@ -21,7 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.sim.world import Walls, cast_rays, walls_near
+from pipeline.sim.geometry import Walls
+from pipeline.sim.rays import cast_rays, walls_near
 
 __all__ = [
     "Mount",
@@ -122,7 +123,9 @@ def sensor_poses(
     return x_m + c * mount_x_m - s * mount_y_m, y_m + s * mount_x_m + c * mount_y_m, yaw_rad + mount_yaw_rad
 
 
-def _cast_batch(walls: Walls, ox: np.ndarray, oy: np.ndarray, angle: np.ndarray, max_range_m: float):  # noqa: ANN202
+def _cast_batch(
+    walls: Walls, ox: np.ndarray, oy: np.ndarray, angle: np.ndarray, max_range_m: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Cast rays (shape (n, k)) from origins (n,) at angles (n, k), culling far walls."""
     box = (float(ox.min()), float(oy.min()), float(ox.max()), float(oy.max()))
     near = walls_near(walls, box, max_range_m)

@@ -6,29 +6,22 @@ import math
 
 import numpy as np
 import pytest
-from tests.helpers import tiny_map
 
-from pipeline.sim.robot import (
+from pipeline.sim.motion import Trajectory, drive, pose_at
+from pipeline.sim.odometry import odometry_samples, sample_times, start_odometry
+from pipeline.sim.plans import (
     Drive,
-    DrivingStyle,
-    OdometryErrors,
     Pause,
-    RobotModel,
     Rotate,
     StartPose,
-    Trajectory,
-    draw_robot,
     draw_start,
-    drive,
-    odometry_samples,
     plan_route,
-    pose_at,
     route_corridors,
-    sample_times,
-    start_odometry,
 )
+from pipeline.sim.robot import DrivingStyle, OdometryErrors, RobotModel, draw_robot
 from pipeline.sim.routes import coverage_walk
 from pipeline.sim.world import CORRIDOR, build_world, locate
+from tests.helpers import tiny_map
 
 
 def concat(chunks: list[Trajectory]) -> Trajectory:
