@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pyarrow as pa
 
+from pipeline.check import CheckResult
 from pipeline.errors import ReportsError
 from pipeline.learn.grow_bw import LearnResult, LearnSettings, learn
 from pipeline.hashing import digest_strings, file_digest
@@ -31,6 +32,7 @@ from pipeline.results.learned import (
 from pipeline.tables import atomic_write_text, make_table, table_schema, write_table
 from pipeline.model.topomap import load_map
 from pipeline.model.traces import Trace, read_reports
+from stages.check import REPORTS_LIST, check_learned
 from stages.discretise import discretise_if_needed
 from stages.ingest import ingest_log
 from stages.report import report_run
@@ -39,7 +41,7 @@ __all__ = ["LEARNED_TABLES", "LearnOutcome", "run_id_for", "learn_reports", "lea
 
 LEARNED_TABLES = (
     "corridors", "corridor_lengths", "sensor_model", "actuator_model", "rounds", "usage",
-    "posteriors", "runs",
+    "posteriors", "runs", "map_issues",
 )
 
 
@@ -52,6 +54,8 @@ class LearnOutcome:
     usage: pa.Table | None = None
     warnings: tuple[str, ...] = ()
     """What was odd about the inputs (e.g. a log cut by a power cut), one line each."""
+    check: CheckResult | None = None
+    """What `growbw check` found in the map at the end of learning."""
 
     def summary(self) -> str:
         """A table of learned against sketched lengths, and the run's figures."""
@@ -139,10 +143,12 @@ def learn_reports(
     for name, table in tables.items():
         write_table(table, out_dir / f"{name}.parquet")
     write_table(runs_table(result, info), out_dir / "runs.parquet")
+    atomic_write_text(out_dir / REPORTS_LIST, "".join(f"{p.resolve()}\n" for p in report_paths))
+    check = check_learned(result.pomdp, result.params, logs, out_dir, run_id, settings)
     report_run(out_dir, result)
     # the stamp last: the directory is complete when it says this run
     atomic_write_text(out_dir / STAMP, run_id + "\n")
-    return LearnOutcome(run_id, out_dir, result, tables["usage"])
+    return LearnOutcome(run_id, out_dir, result, tables["usage"], check=check)
 
 
 def usage_table(

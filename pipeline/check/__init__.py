@@ -1,0 +1,23 @@
+"""The map linter (`growbw check`): where a topological map disagrees with the logs a run
+learned from, ranked by evidence in bits, with the edit that would fix each finding."""
+
+from pipeline.check.edits import MapEdit, edited_map, write_fixed_map
+from pipeline.check.findings import KINDS, CheckResult, Finding, format_findings, map_issues_table, one_line
+from pipeline.check.linter import MISMATCH_NATS_PER_STEP, THRESHOLD_BITS, CheckSettings, check_map, with_threshold
+
+__all__ = [
+    "KINDS",
+    "THRESHOLD_BITS",
+    "MISMATCH_NATS_PER_STEP",
+    "CheckSettings",
+    "CheckResult",
+    "Finding",
+    "MapEdit",
+    "check_map",
+    "with_threshold",
+    "edited_map",
+    "write_fixed_map",
+    "map_issues_table",
+    "format_findings",
+    "one_line",
+]

@@ -1,0 +1,247 @@
+"""Edits of a topological map that a finding suggests, applied to the map as a person wrote it.
+
+An edit works on the parsed YAML mapping (a plain dict from `map_to_spec`, or the
+comment-keeping document of a ruamel round-trip load), so that the same edit both builds
+the candidate map that is scored and rewrites the user's file for `growbw check --fix`.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import MutableMapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ruamel.yaml import YAML
+from ruamel.yaml.comments import CommentedMap, CommentedSeq
+
+from pipeline.errors import MapError
+from pipeline.model.topomap import Heading, TopoMap, map_to_spec, parse_map
+from pipeline.tables import atomic_write_text
+
+__all__ = [
+    "MapEdit",
+    "AddOpening",
+    "RemoveOpening",
+    "AddSpur",
+    "RemoveCorridor",
+    "SetHeading",
+    "DropSketch",
+    "RelaxBounds",
+    "edited_map",
+    "write_fixed_map",
+]
+
+Spec = MutableMapping[str, Any]
+
+
+def _flow_map(items: dict[str, Any] | None = None) -> CommentedMap:
+    out = CommentedMap(items or {})
+    out.fa.set_flow_style()
+    return out
+
+
+def _flow_seq(items: Sequence[Any]) -> CommentedSeq:
+    out = CommentedSeq(items)
+    out.fa.set_flow_style()
+    return out
+
+
+def _node(spec: Spec, name: str) -> Spec:
+    """A node's entry, made a mapping if the person wrote `J1:` or `J1: {}`."""
+    nodes = spec["nodes"]
+    if not isinstance(nodes.get(name), MutableMapping):
+        nodes[name] = _flow_map()
+    return nodes[name]
+
+
+def _remove_side(spec: Spec, node: str, side: Heading) -> None:
+    entry = spec["nodes"].get(node)
+    if isinstance(entry, MutableMapping) and "openings" in entry:
+        kept = [h for h in entry["openings"] if h != side.name]
+        if kept:
+            entry["openings"] = _flow_seq(kept)
+        else:
+            del entry["openings"]
+
+
+@dataclass(frozen=True)
+class MapEdit:
+    """Base of the edits: `apply` changes a map's mapping in place; `describe` says how."""
+
+    def apply(self, spec: Spec) -> None:  # pragma: no cover - every edit overrides it
+        raise NotImplementedError
+
+    def describe(self) -> str:  # pragma: no cover
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class AddOpening(MapEdit):
+    node: str
+    side: Heading
+
+    def apply(self, spec: Spec) -> None:
+        entry = _node(spec, self.node)
+        sides = [h for h in entry.get("openings", [])]
+        if self.side.name not in sides:
+            sides.append(self.side.name)
+        order = [h.name for h in Heading]
+        entry["openings"] = _flow_seq(sorted(sides, key=order.index))
+
+    def describe(self) -> str:
+        return f"add {self.side.name} to the openings of node {self.node}"
+
+
+@dataclass(frozen=True)
+class RemoveOpening(MapEdit):
+    node: str
+    side: Heading
+
+    def apply(self, spec: Spec) -> None:
+        _remove_side(spec, self.node, self.side)
+
+    def describe(self) -> str:
+        return f"remove {self.side.name} from the openings of node {self.node}"
+
+
+@dataclass(frozen=True)
+class AddSpur(MapEdit):
+    """A corridor the map lacks: from `node` towards `side` to a new dead-end node."""
+
+    node: str
+    side: Heading
+    new_node: str
+    corridor: str
+
+    def apply(self, spec: Spec) -> None:
+        _remove_side(spec, self.node, self.side)
+        spec["nodes"][self.new_node] = _flow_map()
+        spec["corridors"][self.corridor] = _flow_map(
+            {"from": self.node, "to": self.new_node, "heading": self.side.name}
+        )
+
+    def describe(self) -> str:
+        return (
+            f"add a corridor {self.corridor} from {self.node} heading {self.side.name} "
+            f"to a new node {self.new_node}"
+        )
+
+
+@dataclass(frozen=True)
+class RemoveCorridor(MapEdit):
+    """Drop a corridor, and its end nodes that no other corridor reaches."""
+
+    corridor: str
+
+    def apply(self, spec: Spec) -> None:
+        corridors = spec["corridors"]
+        gone = corridors.pop(self.corridor)
+        for end in (gone["from"], gone["to"]):
+            if not any(end in (c["from"], c["to"]) for c in corridors.values()):
+                del spec["nodes"][end]
+        groups = spec.get("equal_length")
+        if groups is not None:
+            for group in groups:
+                if self.corridor in group:
+                    group.remove(self.corridor)
+            for group in [g for g in groups if len(g) == 0]:
+                groups.remove(group)
+
+    def describe(self) -> str:
+        return f"remove corridor {self.corridor}"
+
+
+@dataclass(frozen=True)
+class SetHeading(MapEdit):
+    corridor: str
+    heading: Heading
+
+    def apply(self, spec: Spec) -> None:
+        spec["corridors"][self.corridor]["heading"] = self.heading.name
+
+    def describe(self) -> str:
+        return f"set the heading of corridor {self.corridor} to {self.heading.name}"
+
+
+@dataclass(frozen=True)
+class DropSketch(MapEdit):
+    corridor: str
+    learned_m: int
+
+    def apply(self, spec: Spec) -> None:
+        entry = spec["corridors"][self.corridor]
+        if "sketch_m" in entry:
+            entry["sketch_m"] = self.learned_m
+
+    def describe(self) -> str:
+        return f"set the sketch_m of corridor {self.corridor} to {self.learned_m}"
+
+
+@dataclass(frozen=True)
+class RelaxBounds(MapEdit):
+    """Remove a hard bound (`min_m` or `max_m`) the logs contradict."""
+
+    corridor: str
+    key: str
+
+    def apply(self, spec: Spec) -> None:
+        spec["corridors"][self.corridor].pop(self.key, None)
+
+    def describe(self) -> str:
+        return f"remove the {self.key} of corridor {self.corridor}"
+
+
+def edited_map(topomap: TopoMap, edits: Sequence[MapEdit]) -> TopoMap:
+    """The map with the edits applied; a MapError if they make an invalid map."""
+    spec = map_to_spec(topomap)
+    for edit in edits:
+        edit.apply(spec)
+    return parse_map(spec, source=topomap.source)
+
+
+def _round_trip() -> YAML:
+    yaml = YAML(typ="rt", pure=True)
+    yaml.preserve_quotes = True
+    yaml.width = 4096
+    return yaml
+
+
+def write_fixed_map(source: Path, edits: Sequence[MapEdit], out: Path) -> TopoMap:
+    """Apply the edits to the map file `source` keeping its comments and style, write it to
+    `out` (atomically) and return the map it now is."""
+    yaml = _round_trip()
+    try:
+        doc = yaml.load(source.read_text(encoding="utf-8"))
+    except OSError as err:
+        raise MapError(f"{source}: cannot read: {err}") from err
+    skipped = []
+    for edit in edits:
+        trial = yaml.load(_dump(yaml, doc))
+        edit.apply(trial)
+        try:
+            parse_map(_plain(trial), source=str(out))
+        except MapError:
+            skipped.append(edit)
+            continue
+        edit.apply(doc)
+    text = _dump(yaml, doc)
+    fixed = parse_map(_plain(yaml.load(text)), source=str(out))
+    atomic_write_text(out, text)
+    return fixed
+
+
+def _dump(yaml: YAML, doc: Any) -> str:
+    buf = io.StringIO()
+    yaml.dump(doc, buf)
+    return buf.getvalue()
+
+
+def _plain(doc: Any) -> Any:
+    """A round-trip document as plain dicts and lists, for validation."""
+    if isinstance(doc, MutableMapping):
+        return {k: _plain(v) for k, v in doc.items()}
+    if isinstance(doc, list):
+        return [_plain(v) for v in doc]
+    return doc

@@ -1,0 +1,422 @@
+"""`check_map`: does a map fit the traces a run learned from, and where not?
+
+1. Votes (`pipeline.check.votes`) under the run's learned model say where the logs point
+   at the map: openings seen where it has walls, walls where it has openings, forward
+   moves where it has no corridor, stretches off the map that leave and come back at one
+   side of one node.
+2. Each vote above a small count proposes edits (an opening added or removed, a dead-end
+   corridor added, a corridor re-headed, a bound dropped); each edit is scored by the
+   log-likelihood the edited map reaches in a few EM iterations from the learned model,
+   against the map as it is given the same iterations (`pipeline.check.evidence`), in bits.
+   A corridor's `sketch_m` is a prior, not structure: its evidence is the Bayes factor of
+   the learned lengths under a uniform prior against under the sketch's.
+3. Findings are the edits above the threshold, strongest first, one per place.
+4. `map_mismatch`: the logs' log-likelihood per step falls short of what the learned model
+   gives its own samples by more than `MISMATCH_NATS_PER_STEP`, even after the best edit.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from pipeline.check.edits import (
+    AddOpening,
+    AddSpur,
+    DropSketch,
+    MapEdit,
+    RelaxBounds,
+    RemoveCorridor,
+    RemoveOpening,
+    SetHeading,
+    edited_map,
+)
+from pipeline.check.evidence import (
+    BITS,
+    DROP_NATS,
+    Fit,
+    carry_over,
+    fit_map,
+    forward_score,
+    score_traces,
+    with_side_classes,
+)
+from pipeline.check.findings import CheckResult, Finding
+from pipeline.check.votes import Votes, collect_votes
+from pipeline.errors import MapError
+from pipeline.learn.grow_bw import length_guess
+from pipeline.model.params import LengthBounds, ModelParams, SensorClass, sketch_lengths
+from pipeline.learn.inference import model_arrays
+from pipeline.model.pomdp import Pomdp, compile_pomdp
+from pipeline.model.topomap import Heading, TopoMap
+from pipeline.model.traces import Trace
+from pipeline.settings import LearnSettings
+from pipeline.sim.sampling import sample_traces
+
+__all__ = ["CheckSettings", "check_map", "THRESHOLD_BITS", "MISMATCH_NATS_PER_STEP"]
+
+THRESHOLD_BITS = 10.0
+"""Evidence a finding needs; set from the false alarms on correct maps (README)."""
+
+MISMATCH_NATS_PER_STEP = 0.35
+"""How far the logs' log-likelihood per step may fall below the model's own samples'."""
+
+
+@dataclass(frozen=True)
+class CheckSettings:
+    """iterations: EM iterations per scored map; max_candidates: edits scored at most;
+    min_votes: expected count a vote needs to propose an edit."""
+
+    threshold_bits: float = THRESHOLD_BITS
+    iterations: int = 4
+    max_candidates: int = 16
+    min_votes: float = 1.0
+    spur_nats: float = 3.0
+    """Complexity of a new corridor (a length distribution more), nats."""
+    mismatch_nats_per_step: float = MISMATCH_NATS_PER_STEP
+    samples_steps: int = 3000
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    kind: str
+    place: str
+    side: Heading | None
+    edit: MapEdit
+    votes: float
+    detail: str
+    sites: frozenset[tuple[str, str]]
+    relaxed: dict[str, LengthBounds] | None = None
+    complexity_nats: float = 0.0
+
+
+def _fresh_name(existing: set[str], base: str) -> str:
+    name, k = base, 2
+    while name in existing:
+        name, k = f"{base}{k}", k + 1
+    return name
+
+
+def _side_class(pomdp: Pomdp, node_index: int, side: int) -> int:
+    return int(pomdp.locations.side_class[node_index, side])
+
+
+def _structure_candidates(pomdp: Pomdp, votes: Votes, s: CheckSettings, everything: bool = False) -> list[_Candidate]:
+    """The edits of the map's structure the votes propose (with `everything`, every single
+    edit, ordered by its votes: a mislearned model may have put the robot elsewhere, so that
+    no vote falls where the map is wrong)."""
+    topomap = pomdp.topomap
+    names = list(topomap.nodes)
+    corridor_index = {name: k for k, name in enumerate(topomap.corridors)}
+    taken = set(topomap.nodes) | set(topomap.corridors)
+    least = -np.inf if everything else s.min_votes
+    out: list[_Candidate] = []
+    for i, node in enumerate(names):
+        exits = topomap.exits(node)
+        for side in Heading:
+            cls = _side_class(pomdp, i, side)
+            site = frozenset({(node, side.name)})
+            opened, seen = votes.side_open[i, side], votes.side_seen[i, side]
+            forward, back = votes.blocked_forward[i, side], votes.left_and_back[i, side]
+            if cls == SensorClass.WALL:
+                if opened >= least + 1 or back >= least:
+                    out.append(_Candidate(
+                        "missing_opening", node, side, AddOpening(node, side), opened + back,
+                        f"the side sensors reported an opening {opened:.1f} times in {seen:.1f} "
+                        f"readings at {node} side {side.name}, where the map has a wall", site))
+                if forward >= least or back >= least or opened >= least + 2:
+                    spur_node = _fresh_name(taken, f"{node}{side.name}")
+                    spur = _fresh_name(taken | {spur_node}, f"{node.lower()}{side.name.lower()}")
+                    out.append(_Candidate(
+                        "unmapped_passage", node, side, AddSpur(node, side, spur_node, spur),
+                        forward + back + 0.5 * opened,
+                        f"the robot drove off {node} towards {side.name}, where the map has no "
+                        f"corridor ({forward + back:.1f} times by the learned model)", site,
+                        complexity_nats=s.spur_nats))
+                    for heading, corridor in _reheadings(topomap, node, side):
+                        c = topomap.corridors[corridor]
+                        sites = frozenset({(c.start, heading.name), (c.end, heading.opposite.name),
+                                           (c.start, c.heading.name), (c.end, c.heading.opposite.name)})
+                        out.append(_Candidate(
+                            "wrong_heading", corridor, heading, SetHeading(corridor, heading), forward + back,
+                            f"the robot's turns enter {corridor} at {node} facing {side.name}, "
+                            f"but the map has it leave {c.start} heading {c.heading.name}", sites))
+                continue
+            unused = cls == SensorClass.CORRIDOR and votes.corridor_steps[corridor_index[exits[side]]] < 1.0
+            if cls == SensorClass.DOOR or unused:
+                if everything or (seen >= s.min_votes + 1 and opened <= 0.2 * seen):
+                    edit: MapEdit = RemoveOpening(node, side) if cls == SensorClass.DOOR else RemoveCorridor(exits[side])
+                    out.append(_Candidate(
+                        "extra_opening", node, side, edit, seen - opened,
+                        f"every pass saw a wall at {node} side {side.name} ({seen:.1f} readings, "
+                        f"{opened:.1f} of an opening), where the map has "
+                        + ("an opening" if cls == SensorClass.DOOR else f"corridor {exits[side]}"), site))
+    return out
+
+
+def _reheadings(topomap: TopoMap, node: str, side: Heading) -> list[tuple[Heading, str]]:
+    """Corridors at `node` that could leave it towards `side` instead, with the heading
+    that makes them do so (from their `from` node)."""
+    out = []
+    for corridor in topomap.exits(node).values():
+        c = topomap.corridors[corridor]
+        heading = side if c.start == node else side.opposite
+        if heading != c.heading:
+            out.append((heading, corridor))
+    return out
+
+
+def _bound_candidates(fit: Fit, settings: LearnSettings) -> list[_Candidate]:
+    """A hard bound the learned lengths pile up against."""
+    out = []
+    topomap, pomdp = fit.pomdp.topomap, fit.pomdp
+    for name, c in topomap.corridors.items():
+        group = topomap.group_of(name)
+        b = pomdp.bounds[group.name]
+        pmf = np.asarray(fit.params.lengths[group.name], dtype=float)
+        if c.max_m is not None and not b.open_ended and b.lmax == c.max_m and pmf[-1] > 0.3:
+            new = LengthBounds(b.lmin, min(settings.cap_m, b.lmax + 12), open_ended=True)
+            out.append(_Candidate(
+                "length_conflict", name, None, RelaxBounds(name, "max_m"), float(pmf[-1]),
+                f"the learned length of {name} presses against its max_m {c.max_m} "
+                f"(p = {pmf[-1]:.2f} at the bound)", frozenset({(name, "max_m")}), relaxed={name: new}))
+        if c.min_m is not None and b.lmin == c.min_m and pmf[0] > 0.3 and c.min_m > settings.min_m:
+            new = LengthBounds(settings.min_m, b.lmax, b.open_ended)
+            out.append(_Candidate(
+                "length_conflict", name, None, RelaxBounds(name, "min_m"), float(pmf[0]),
+                f"the learned length of {name} presses against its min_m {c.min_m} "
+                f"(p = {pmf[0]:.2f} at the bound)", frozenset({(name, "min_m")}), relaxed={name: new}))
+    return out
+
+
+def _sketch_findings(fit: Fit, settings: LearnSettings) -> list[Finding]:
+    """A sketch_m the learned lengths contradict: the Bayes factor, in bits, of the
+    traversals' lengths under a uniform prior against the sketch's. Each traversal of the
+    group counts as one observation of its length with the learned distribution's spread."""
+    out = []
+    topomap, pomdp = fit.pomdp.topomap, fit.pomdp
+    for group in topomap.groups:
+        if group.sketch_m is None:
+            continue
+        b = pomdp.bounds[group.name]
+        pmf = np.maximum(np.asarray(fit.params.lengths[group.name], dtype=float), 1e-4)
+        n = min(fit.length_counts.get(group.name, 0.0) / 2.0, 20.0)  # both directions counted
+        if n < 1.0:
+            continue
+        loglik = n * np.log(pmf)
+        sketch = sketch_lengths(b, group.sketch_m, 0.2)
+        uniform = np.full(b.n_chains, 1.0 / b.n_chains)
+        peak = loglik.max()
+        bits = (math.log(float(np.exp(loglik - peak) @ uniform)) - math.log(float(np.exp(loglik - peak) @ sketch))) * BITS
+        learned = int(b.lmin + np.argmax(pmf[:-1] if b.open_ended and b.n_chains > 1 else pmf))
+        if abs(learned - group.sketch_m) <= max(1.0, 0.2 * group.sketch_m):
+            continue
+        for name in group.corridors:
+            if topomap.corridors[name].sketch_m is None:
+                continue
+            out.append(Finding(
+                "length_conflict", name, None, bits,
+                f"learned {learned} m from {n:.0f} traversal(s), sketched {topomap.corridors[name].sketch_m:g} m "
+                "(spread 20 %)", DropSketch(name, learned).describe(), DropSketch(name, learned),
+                frozenset({(name, "sketch_m")})))
+    return out
+
+
+def _score(
+    candidate: _Candidate, base: Fit, traces: Sequence[Trace], settings: LearnSettings, s: CheckSettings
+) -> Finding | None:
+    try:
+        new_map = _candidate_map(base.pomdp.topomap, candidate.edit)
+    except MapError:
+        return None
+    bounds, params = carry_over(base.pomdp, base.params, new_map, settings, candidate.relaxed)
+    fit = fit_map(new_map, bounds, params, traces, settings, s.iterations)
+    if isinstance(candidate.edit, AddSpur):
+        group = new_map.group_of(candidate.edit.corridor).name
+        if fit.length_counts.get(group, 0.0) < 0.5:  # never driven: an opening, not a passage
+            return None
+    bits = (fit.score - base.score - candidate.complexity_nats) * BITS
+    return Finding(
+        candidate.kind, candidate.place, candidate.side.name if candidate.side is not None else None,
+        bits, candidate.detail, candidate.edit.describe(), candidate.edit, candidate.sites,
+    ), fit  # type: ignore[return-value]
+
+
+def _candidate_map(topomap: TopoMap, edit: MapEdit) -> TopoMap:
+    """The edited map; a re-headed corridor without the schema's round trip (the shortlist
+    builds many), a MapError where the new sides are taken."""
+    if not isinstance(edit, SetHeading):
+        return edited_map(topomap, [edit])
+    c = topomap.corridors[edit.corridor]
+    for node, side in ((c.start, edit.heading), (c.end, edit.heading.opposite)):
+        if topomap.exits(node).get(side, edit.corridor) != edit.corridor or side in topomap.nodes[node].openings:
+            raise MapError(f"{topomap.source}: corridors.{edit.corridor}: side {side.name} of {node} is taken")
+    corridors = {**topomap.corridors, edit.corridor: replace(c, heading=edit.heading)}
+    return replace(topomap, corridors=corridors)
+
+
+def _proxy_changes(topomap: TopoMap, edit: MapEdit) -> dict[tuple[int, int], int] | None:
+    """The side classes an edit changes at nodes, where that is all it changes to the
+    sensors (the transitions of a new corridor aside); None where it changes more."""
+    index = {name: i for i, name in enumerate(topomap.nodes)}
+    if isinstance(edit, AddOpening):
+        return {(index[edit.node], int(edit.side)): SensorClass.DOOR}
+    if isinstance(edit, RemoveOpening):
+        return {(index[edit.node], int(edit.side)): SensorClass.WALL}
+    if isinstance(edit, AddSpur):
+        return {(index[edit.node], int(edit.side)): SensorClass.CORRIDOR}
+    if isinstance(edit, RemoveCorridor):
+        c = topomap.corridors[edit.corridor]
+        return {(index[c.start], int(c.heading)): SensorClass.WALL,
+                (index[c.end], int(c.heading.opposite)): SensorClass.WALL}
+    return None
+
+
+def _shortlist(
+    candidates: Sequence[_Candidate], base: Fit, traces: Sequence[Trace], settings: LearnSettings, s: CheckSettings
+) -> list[_Candidate]:
+    """The edits worth a few EM iterations, best first: by the forward log-likelihood of
+    the traces with the learned parameters carried over (an opening's edit only changes
+    what the sensors should see, so the model's transitions are kept for it)."""
+    unique = list({c.edit: c for c in candidates}.values())
+    if len(unique) <= s.max_candidates:
+        return unique
+    arrays = model_arrays(base.pomdp, base.params)
+    base_score = forward_score(arrays, traces)
+    topomap = base.pomdp.topomap
+    gains = []
+    for candidate in unique:
+        changes = _proxy_changes(topomap, candidate.edit)
+        if changes is not None:
+            score = forward_score(with_side_classes(base.pomdp, arrays, changes), traces)
+        else:
+            try:
+                new_map = _candidate_map(topomap, candidate.edit)
+            except MapError:
+                continue
+            bounds, params = carry_over(base.pomdp, base.params, new_map, settings, candidate.relaxed)
+            pomdp = compile_pomdp(new_map, bounds, q=settings.grow.q, corridor_model=settings.corridor_model)
+            score = forward_score(model_arrays(pomdp, params), traces)
+        gains.append((score - base_score - candidate.complexity_nats + 1e-3 * candidate.votes, candidate))
+    gains.sort(key=lambda g: -g[0])
+    return [c for _, c in gains[: s.max_candidates]]
+
+
+def _sampled_nats_per_step(fit: Fit, settings: LearnSettings, s: CheckSettings, steps: int) -> float:
+    """The learned model's log-likelihood per step of traces sampled from itself."""
+    pomdp, params = fit.pomdp, fit.params
+    truth = {}
+    for g in pomdp.topomap.groups:
+        pmf = np.asarray(params.lengths[g.name], dtype=float).copy()
+        b = pomdp.bounds[g.name]
+        if b.open_ended:
+            pmf[-1] *= 1.0 - pomdp.q
+        for c in g.corridors:
+            truth[c] = int(b.lmin + np.argmax(pmf))
+    one_chain = ModelParams(
+        lengths={g.name: np.ones(1) for g in pomdp.topomap.groups}, sensor=params.sensor, actuator=params.actuator
+    )
+    rng = np.random.default_rng(s.seed)
+    total_ll, total_steps = 0.0, 0
+    while total_steps < min(steps, s.samples_steps):
+        sampled = [t.trace for t in sample_traces(pomdp.topomap, truth, rng, n_traces=1, params=one_chain)]
+        ll, n, dropped = score_traces(pomdp, params, sampled, settings)
+        total_ll, total_steps = total_ll + ll - dropped * DROP_NATS, total_steps + n + dropped
+        if n + dropped == 0:
+            break
+    return total_ll / max(1, total_steps)
+
+
+def _distinct(findings: Sequence[Finding]) -> list[Finding]:
+    """Strongest first; a finding whose sites a stronger one already explains is dropped."""
+    out: list[Finding] = []
+    used: set[tuple[str, str]] = set()
+    places: set[tuple[str, str | None]] = set()
+    for f in sorted(findings, key=lambda f: -f.evidence_bits):
+        if f.sites & used or (f.place, f.heading) in places:
+            continue
+        out.append(f)
+        used |= f.sites
+        places.add((f.place, f.heading))
+    return out
+
+
+def check_map(
+    pomdp: Pomdp,
+    params: ModelParams,
+    logs: Sequence[Trace],
+    settings: LearnSettings | None = None,
+    check: CheckSettings | None = None,
+) -> CheckResult:
+    """Check the map `pomdp` was compiled from against the logs a run learned from, with the
+    run's learned parameters (see the module docstring)."""
+    started = time.perf_counter()
+    settings = settings or LearnSettings()
+    s = check or CheckSettings()
+    if sum(len(t) for t in logs) < 50_000:  # short traces: threads would cost more than they save
+        settings = replace(settings, workers=1)
+    traces = [p for log in logs for p in log.usable_pieces()]
+    topomap = pomdp.topomap
+    base = fit_map(topomap, pomdp.bounds, params, traces, settings, s.iterations)
+    votes = collect_votes(base.pomdp, base.params, logs)
+    candidates = _shortlist(
+        _structure_candidates(base.pomdp, votes, s, everything=True) + _bound_candidates(base, settings),
+        base, traces, settings, s,
+    )
+    scored: list[Finding] = []
+    best_fit = base
+    for candidate in candidates:
+        got = _score(candidate, base, traces, settings, s)
+        if got is None:
+            continue
+        finding, fit = got  # type: ignore[misc]
+        scored.append(finding)
+        if fit.score > best_fit.score:
+            best_fit = fit
+    scored += _sketch_findings(base, settings)
+    ranked = _distinct(scored)
+    findings = [f for f in ranked if f.evidence_bits >= s.threshold_bits]
+
+    steps = base.steps + base.dropped
+    sampled = _sampled_nats_per_step(base, settings, s, steps) if steps else 0.0
+    shortfall = sampled - best_fit.nats_per_step
+    notes: list[str] = []
+    if steps and shortfall > s.mismatch_nats_per_step:
+        bits = (sampled - base.nats_per_step - s.mismatch_nats_per_step) * steps * BITS
+        mismatch = Finding(
+            "map_mismatch", "", None, bits,
+            f"the logs score {base.nats_per_step * BITS:.2f} bits/step under the learned model "
+            f"({best_fit.nats_per_step * BITS:.2f} with the best single edit), its own samples "
+            f"{sampled * BITS:.2f}; {base.dropped} of {steps} steps no state explains",
+            "check that this is the map of the building (and floor) the logs were recorded in",
+        )
+        findings = [mismatch]
+    unused = tuple(
+        name for k, name in enumerate(topomap.corridors) if votes.corridor_steps[k] < 1.0
+    )
+    return CheckResult(
+        findings=tuple(findings),
+        candidates=tuple(ranked),
+        unused_corridors=unused,
+        threshold_bits=s.threshold_bits,
+        nats_per_step=base.nats_per_step,
+        sampled_nats_per_step=sampled,
+        seconds=time.perf_counter() - started,
+        notes=tuple(notes),
+    )
+
+
+def with_threshold(result: CheckResult, threshold_bits: float) -> CheckResult:
+    """The same check with another threshold (the candidates are kept)."""
+    if any(f.kind == "map_mismatch" for f in result.findings):
+        return result
+    return replace(
+        result,
+        findings=tuple(f for f in result.candidates if f.evidence_bits >= threshold_bits),
+        threshold_bits=threshold_bits,
+    )

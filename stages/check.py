@@ -1,0 +1,117 @@
+"""Stage `check`: a learned run's directory -> where its map disagrees with its logs.
+
+Reads the run's model (`model.json`), the map it learned with and the reports of its
+logs (`logs/<log_id>/reports.parquet`, or the reports tables listed in `reports.txt`),
+checks the map (`pipeline.check.check_map`), writes `map_issues.parquet` and, with a fix
+file, the map with the findings' edits applied (comments kept).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from pipeline.check import CheckResult, CheckSettings, check_map, map_issues_table, write_fixed_map
+from pipeline.errors import GrowbwError, MapError
+from pipeline.model.params import ModelParams
+from pipeline.model.pomdp import Pomdp
+from pipeline.model.topomap import TopoMap, load_map, map_to_spec
+from pipeline.model.traces import Trace, read_reports
+from pipeline.settings import GrowSettings, LearnSettings
+from pipeline.tables import read_table, write_table
+
+__all__ = ["REPORTS_LIST", "CheckOutcome", "run_reports", "check_learned", "check_run", "same_map"]
+
+REPORTS_LIST = "reports.txt"
+"""In a run's directory: the reports tables it learned from, one path a line."""
+
+
+@dataclass(frozen=True)
+class CheckOutcome:
+    run_dir: Path
+    run_id: str
+    result: CheckResult
+    fixed: Path | None = None
+
+
+def same_map(a: TopoMap, b: TopoMap) -> str | None:
+    """None when two maps are the same map; else what differs, in a few words."""
+    sa, sb = map_to_spec(a), map_to_spec(b)
+    for section in ("nodes", "corridors"):
+        if set(sa[section]) != set(sb[section]):
+            extra = sorted(set(sa[section]) ^ set(sb[section]))
+            return f"{section} differ ({', '.join(extra[:3])})"
+        for name in sa[section]:
+            if sa[section][name] != sb[section][name]:
+                return f"{section}.{name} differs"
+    if sorted(map(sorted, sa["equal_length"])) != sorted(map(sorted, sb["equal_length"])):
+        return "equal_length differs"
+    return None
+
+
+def run_reports(run_dir: Path) -> list[Path]:
+    """The reports tables of a run's logs."""
+    usage = run_dir / "usage.parquet"
+    if not usage.exists():
+        raise GrowbwError(f"{run_dir}: no usage.parquet: not a learned run (run growbw learn first)")
+    log_ids = read_table("usage", usage).column("log_id").to_pylist()
+    listed = run_dir / REPORTS_LIST
+    candidates = [Path(p) for p in listed.read_text().splitlines() if p.strip()] if listed.exists() else []
+    found = []
+    for log_id in log_ids:
+        own = run_dir / "logs" / log_id / "reports.parquet"
+        if own.exists():
+            found.append(own)
+    found += [p for p in candidates if p.exists() and p not in found]
+    if not found:
+        raise GrowbwError(f"{run_dir}: the reports of its logs are gone (logs/<log_id>/reports.parquet)")
+    return sorted(set(found))
+
+
+def _settings_of(pomdp: Pomdp, seed: int = 0) -> LearnSettings:
+    return LearnSettings(grow=GrowSettings(q=pomdp.q), corridor_model=pomdp.corridor_model, seed=seed)
+
+
+def check_learned(
+    pomdp: Pomdp, params: ModelParams, logs: list[Trace], run_dir: Path, run_id: str,
+    settings: LearnSettings | None = None, check: CheckSettings | None = None,
+) -> CheckResult:
+    """Check a model just learned and write `map_issues.parquet` into the run's directory."""
+    result = check_map(pomdp, params, logs, settings or _settings_of(pomdp), check)
+    write_table(map_issues_table(result, run_id), run_dir / "map_issues.parquet")
+    return result
+
+
+def check_run(
+    run_dir: Path,
+    map_path: Path | None = None,
+    fix: Path | None = None,
+    check: CheckSettings | None = None,
+) -> CheckOutcome:
+    """`growbw check RUN [--map M] [--fix OUT]`."""
+    from pipeline.results.export import load_model_json
+    from stages.report import report_run
+
+    if not run_dir.is_dir() or not (run_dir / "model.json").exists():
+        raise GrowbwError(f"{run_dir}: not a learned run (no model.json; run growbw learn first)")
+    model = load_model_json(run_dir / "model.json")
+    stamp = run_dir / "run_id"
+    run_id = stamp.read_text().strip() if stamp.exists() else ""
+    source = map_path or run_dir / "map.yaml"
+    if map_path is not None:
+        given = load_map(map_path)
+        differs = same_map(given, model.pomdp.topomap)
+        if differs:
+            raise MapError(f"{map_path}: not the map run {run_id or run_dir} learned with: {differs}")
+    logs = [t for path in run_reports(run_dir) for t in read_reports(path)]
+    result = check_learned(model.pomdp, model.params, logs, run_dir, run_id, check=check)
+    report_run(run_dir, None)
+    fixed = None
+    if fix is not None and result.findings:
+        edits = [f.edit for f in result.findings if f.edit is not None]
+        write_fixed_map(source, edits, fix)
+        fixed = fix
+    elif fix is not None:
+        write_fixed_map(source, [], fix)
+        fixed = fix
+    return CheckOutcome(run_dir, run_id, result, fixed)
