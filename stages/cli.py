@@ -173,6 +173,10 @@ def learn(
         typer.echo(f"{out}: up to date (run {outcome.run_id})")
     else:
         typer.echo(outcome.summary())
+    if outcome.check is not None:
+        from pipeline.check import one_line
+
+        typer.echo(one_line(outcome.check, out))
 
 
 @app.command()
@@ -329,6 +333,30 @@ def plot(
 
     for path in report_run(run_dir, None, truth):
         typer.echo(path)
+
+
+@app.command()
+@user_errors
+def check(
+    run_dir: Annotated[Path, typer.Argument(help="a learned run's directory")],
+    map_path: Annotated[Path | None, typer.Option("--map", dir_okay=False, help="the map the run learned with, as written (default: RUN/map.yaml)")] = None,
+    fix: Annotated[Path | None, typer.Option("--fix", dir_okay=False, help="write the map with the findings' edits applied here (comments kept)")] = None,
+    threshold: Annotated[float | None, typer.Option(help="evidence a finding needs, bits (default: calibrated on correct maps)")] = None,
+    catalog: CatalogOption = DEFAULT_CATALOG,
+) -> None:
+    """Where the map disagrees with the logs RUN learned from: ranked findings with the edit
+    that would fix each, written to RUN/map_issues.parquet. Exit 1 with findings, 0 when
+    the map fits, 2 on bad input."""
+    from pipeline.check import CheckSettings, THRESHOLD_BITS, format_findings
+    from stages.check import check_run
+
+    settings = CheckSettings(threshold_bits=THRESHOLD_BITS if threshold is None else threshold)
+    outcome = check_run(run_dir, map_path, fix, settings)
+    register(catalog, run_dir)
+    typer.echo(format_findings(outcome.result))
+    if outcome.fixed is not None:
+        typer.echo(f"fixed map -> {outcome.fixed}")
+    raise typer.Exit(code=0 if outcome.result.fits else 1)
 
 
 @app.command()

@@ -3,12 +3,12 @@ learned from, ranked by evidence in bits, with the edit that would fix each find
 
 from pipeline.check.edits import MapEdit, edited_map, write_fixed_map
 from pipeline.check.findings import KINDS, CheckResult, Finding, format_findings, map_issues_table, one_line
-from pipeline.check.linter import MISMATCH_NATS_PER_STEP, THRESHOLD_BITS, CheckSettings, check_map, with_threshold
+from pipeline.check.linter import MISMATCH_RATE, THRESHOLD_BITS, CheckSettings, check_map, with_threshold
 
 __all__ = [
     "KINDS",
     "THRESHOLD_BITS",
-    "MISMATCH_NATS_PER_STEP",
+    "MISMATCH_RATE",
     "CheckSettings",
     "CheckResult",
     "Finding",

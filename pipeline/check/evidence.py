@@ -49,6 +49,8 @@ class Fit:
     dropped: int
     length_counts: Mapping[str, float]
     """Per length group, the expected traversals (branches into its chains)."""
+    sensor_counts: np.ndarray
+    """Expected reports per (sensor, true class, report), shape (3, N_CLASSES, N_REPORTS)."""
 
     @property
     def score(self) -> float:
@@ -88,7 +90,7 @@ def carry_over(
             b, pmf = old.bounds[old_group], np.asarray(old_params.lengths[old_group], dtype=float)
             new_b = next((relaxed[c] for c in group.corridors if c in relaxed), None)
             if new_b is not None:
-                pmf, b = regrid_lengths(pmf, b, new_b, smooth=0.05), new_b
+                pmf, b = regrid_lengths(pmf, b, new_b, smooth=0.5), new_b
             bounds[group.name], lengths[group.name] = b, pmf
         else:
             b = LengthBounds(settings.min_m, settings.min_m + 6, open_ended=True)
@@ -115,7 +117,8 @@ def fit_map(
         {g: float(n.sum()) for g, n in pomdp.unflatten_lengths(counts.lengths).items()}
         if counts is not None else {}
     )
-    return Fit(pomdp, result.params, result.log_likelihood, result.steps, result.dropped, per_group)
+    sensor = counts.sensor if counts is not None else np.zeros_like(params.sensor)
+    return Fit(pomdp, result.params, result.log_likelihood, result.steps, result.dropped, per_group, sensor)
 
 
 def score_traces(

@@ -46,7 +46,8 @@ class CheckResult:
     unused_corridors: tuple[str, ...]
     threshold_bits: float
     nats_per_step: float
-    sampled_nats_per_step: float
+    wall_open_rate: float
+    """How often the side sensors report an opening beside the map's walls (learned)."""
     seconds: float
     notes: tuple[str, ...] = field(default=())
 
@@ -106,8 +107,7 @@ def format_findings(result: CheckResult, rows: Sequence[Finding] | None = None) 
         )
     lines.extend(result.notes)
     lines.append(
-        f"log-likelihood {result.nats_per_step * 1.4427:.3f} bits/step "
-        f"(the model's own samples: {result.sampled_nats_per_step * 1.4427:.3f}); "
-        f"checked in {result.seconds:.1f} s"
+        f"log-likelihood {result.nats_per_step * 1.4427:.3f} bits/step; openings seen beside "
+        f"{100 * result.wall_open_rate:.1f} % of the map's walls; checked in {result.seconds:.1f} s"
     )
     return "\n".join(lines)

@@ -49,21 +49,28 @@ from pipeline.check.findings import CheckResult, Finding
 from pipeline.check.votes import Votes, collect_votes
 from pipeline.errors import MapError
 from pipeline.learn.grow_bw import length_guess
-from pipeline.model.params import LengthBounds, ModelParams, SensorClass, sketch_lengths
+from pipeline.model.params import (
+    LengthBounds,
+    ModelParams,
+    Report,
+    Sensor,
+    SensorClass,
+    factory_sensor_model,
+    sketch_lengths,
+)
 from pipeline.learn.inference import model_arrays
 from pipeline.model.pomdp import Pomdp, compile_pomdp
 from pipeline.model.topomap import Heading, TopoMap
 from pipeline.model.traces import Trace
 from pipeline.settings import LearnSettings
-from pipeline.sim.sampling import sample_traces
 
-__all__ = ["CheckSettings", "check_map", "THRESHOLD_BITS", "MISMATCH_NATS_PER_STEP"]
+__all__ = ["CheckSettings", "check_map", "THRESHOLD_BITS", "MISMATCH_RATE"]
 
 THRESHOLD_BITS = 10.0
 """Evidence a finding needs; set from the false alarms on correct maps (README)."""
 
-MISMATCH_NATS_PER_STEP = 0.35
-"""How far the logs' log-likelihood per step may fall below the model's own samples'."""
+MISMATCH_RATE = 0.02
+"""Openings reported beside walls, per reading, that no correct map leaves (README)."""
 
 
 @dataclass(frozen=True)
@@ -72,14 +79,17 @@ class CheckSettings:
     min_votes: expected count a vote needs to propose an edit."""
 
     threshold_bits: float = THRESHOLD_BITS
-    iterations: int = 4
-    max_candidates: int = 16
+    iterations: int = 3
+    max_candidates: int = 10
     min_votes: float = 1.0
     spur_nats: float = 3.0
     """Complexity of a new corridor (a length distribution more), nats."""
-    mismatch_nats_per_step: float = MISMATCH_NATS_PER_STEP
-    samples_steps: int = 3000
-    seed: int = 0
+    budget_seconds: float | None = None
+    """Time the check may take (`growbw learn` gives it the learn's time): the shortlist
+    forward-scores candidates, most voted first, within half of it, EM the rest."""
+    mismatch_rate: float = MISMATCH_RATE
+    """The learned rate of openings reported beside walls above which the map is another
+    building's (the factory model's is 0.5 %)."""
 
 
 @dataclass(frozen=True)
@@ -126,7 +136,7 @@ def _structure_candidates(pomdp: Pomdp, votes: Votes, s: CheckSettings, everythi
             if cls == SensorClass.WALL:
                 if opened >= least + 1 or back >= least:
                     out.append(_Candidate(
-                        "missing_opening", node, side, AddOpening(node, side), opened + back,
+                        "missing_opening", node, side, AddOpening(node, side), opened + back + 0.01 * seen,
                         f"the side sensors reported an opening {opened:.1f} times in {seen:.1f} "
                         f"readings at {node} side {side.name}, where the map has a wall", site))
                 if forward >= least or back >= least or opened >= least + 2:
@@ -134,7 +144,7 @@ def _structure_candidates(pomdp: Pomdp, votes: Votes, s: CheckSettings, everythi
                     spur = _fresh_name(taken | {spur_node}, f"{node.lower()}{side.name.lower()}")
                     out.append(_Candidate(
                         "unmapped_passage", node, side, AddSpur(node, side, spur_node, spur),
-                        forward + back + 0.5 * opened,
+                        forward + back + 0.5 * opened + 0.01 * seen,
                         f"the robot drove off {node} towards {side.name}, where the map has no "
                         f"corridor ({forward + back:.1f} times by the learned model)", site,
                         complexity_nats=s.spur_nats))
@@ -182,22 +192,23 @@ def _bound_candidates(fit: Fit, settings: LearnSettings) -> list[_Candidate]:
         if c.max_m is not None and not b.open_ended and b.lmax == c.max_m and pmf[-1] > 0.3:
             new = LengthBounds(b.lmin, min(settings.cap_m, b.lmax + 12), open_ended=True)
             out.append(_Candidate(
-                "length_conflict", name, None, RelaxBounds(name, "max_m"), float(pmf[-1]),
+                "length_conflict", name, None, RelaxBounds(name, "max_m"), 100.0 + float(pmf[-1]),
                 f"the learned length of {name} presses against its max_m {c.max_m} "
                 f"(p = {pmf[-1]:.2f} at the bound)", frozenset({(name, "max_m")}), relaxed={name: new}))
         if c.min_m is not None and b.lmin == c.min_m and pmf[0] > 0.3 and c.min_m > settings.min_m:
             new = LengthBounds(settings.min_m, b.lmax, b.open_ended)
             out.append(_Candidate(
-                "length_conflict", name, None, RelaxBounds(name, "min_m"), float(pmf[0]),
+                "length_conflict", name, None, RelaxBounds(name, "min_m"), 100.0 + float(pmf[0]),
                 f"the learned length of {name} presses against its min_m {c.min_m} "
                 f"(p = {pmf[0]:.2f} at the bound)", frozenset({(name, "min_m")}), relaxed={name: new}))
     return out
 
 
 def _sketch_findings(fit: Fit, settings: LearnSettings) -> list[Finding]:
-    """A sketch_m the learned lengths contradict: the Bayes factor, in bits, of the
-    traversals' lengths under a uniform prior against the sketch's. Each traversal of the
-    group counts as one observation of its length with the learned distribution's spread."""
+    """A sketch_m the learned lengths contradict beyond its spread (20 %, at least 1 m):
+    the likelihood ratio, in bits, of the traversals at the learned length against at the
+    best length within the spread, each traversal of the group counting as one
+    observation of its length with the learned distribution's spread."""
     out = []
     topomap, pomdp = fit.pomdp.topomap, fit.pomdp
     for group in topomap.groups:
@@ -205,25 +216,28 @@ def _sketch_findings(fit: Fit, settings: LearnSettings) -> list[Finding]:
             continue
         b = pomdp.bounds[group.name]
         pmf = np.maximum(np.asarray(fit.params.lengths[group.name], dtype=float), 1e-4)
-        n = min(fit.length_counts.get(group.name, 0.0) / 2.0, 20.0)  # both directions counted
+        n = min(fit.length_counts.get(group.name, 0.0) / 2.0, 50.0)  # both directions counted
         if n < 1.0:
             continue
-        loglik = n * np.log(pmf)
-        sketch = sketch_lengths(b, group.sketch_m, 0.2)
-        uniform = np.full(b.n_chains, 1.0 / b.n_chains)
-        peak = loglik.max()
-        bits = (math.log(float(np.exp(loglik - peak) @ uniform)) - math.log(float(np.exp(loglik - peak) @ sketch))) * BITS
-        learned = int(b.lmin + np.argmax(pmf[:-1] if b.open_ended and b.n_chains > 1 else pmf))
-        if abs(learned - group.sketch_m) <= max(1.0, 0.2 * group.sketch_m):
+        lengths = b.lengths
+        spread = max(1.0, 0.2 * group.sketch_m)
+        near = np.abs(lengths - group.sketch_m) <= spread
+        if b.open_ended and group.sketch_m + spread >= b.lmax:
+            near[-1] = True
+        k = int(np.argmax(pmf))
+        if near[k] or not near.any():
             continue
+        bits = n * math.log2(pmf[k] / pmf[near].max())
+        learned = int(lengths[k])
         for name in group.corridors:
-            if topomap.corridors[name].sketch_m is None:
+            sketch = topomap.corridors[name].sketch_m
+            if sketch is None:
                 continue
             out.append(Finding(
                 "length_conflict", name, None, bits,
-                f"learned {learned} m from {n:.0f} traversal(s), sketched {topomap.corridors[name].sketch_m:g} m "
-                "(spread 20 %)", DropSketch(name, learned).describe(), DropSketch(name, learned),
-                frozenset({(name, "sketch_m")})))
+                f"learned {learned} m (p = {pmf[k]:.2f}) from {n:.0f} traversal(s), sketched "
+                f"{sketch:g} m: beyond its 20 % spread", DropSketch(name, learned).describe(),
+                DropSketch(name, learned), frozenset({(name, "sketch_m")})))
     return out
 
 
@@ -278,7 +292,8 @@ def _proxy_changes(topomap: TopoMap, edit: MapEdit) -> dict[tuple[int, int], int
 
 
 def _shortlist(
-    candidates: Sequence[_Candidate], base: Fit, traces: Sequence[Trace], settings: LearnSettings, s: CheckSettings
+    candidates: Sequence[_Candidate], base: Fit, traces: Sequence[Trace], settings: LearnSettings,
+    s: CheckSettings, deadline: float | None = None,
 ) -> list[_Candidate]:
     """The edits worth a few EM iterations, best first: by the forward log-likelihood of
     the traces with the learned parameters carried over (an opening's edit only changes
@@ -290,7 +305,9 @@ def _shortlist(
     base_score = forward_score(arrays, traces)
     topomap = base.pomdp.topomap
     gains = []
-    for candidate in unique:
+    for k, candidate in enumerate(sorted(unique, key=lambda c: -c.votes)):
+        if deadline is not None and k >= s.max_candidates and time.perf_counter() > deadline:
+            break
         changes = _proxy_changes(topomap, candidate.edit)
         if changes is not None:
             score = forward_score(with_side_classes(base.pomdp, arrays, changes), traces)
@@ -307,29 +324,24 @@ def _shortlist(
     return [c for _, c in gains[: s.max_candidates]]
 
 
-def _sampled_nats_per_step(fit: Fit, settings: LearnSettings, s: CheckSettings, steps: int) -> float:
-    """The learned model's log-likelihood per step of traces sampled from itself."""
-    pomdp, params = fit.pomdp, fit.params
-    truth = {}
-    for g in pomdp.topomap.groups:
-        pmf = np.asarray(params.lengths[g.name], dtype=float).copy()
-        b = pomdp.bounds[g.name]
-        if b.open_ended:
-            pmf[-1] *= 1.0 - pomdp.q
-        for c in g.corridors:
-            truth[c] = int(b.lmin + np.argmax(pmf))
-    one_chain = ModelParams(
-        lengths={g.name: np.ones(1) for g in pomdp.topomap.groups}, sensor=params.sensor, actuator=params.actuator
-    )
-    rng = np.random.default_rng(s.seed)
-    total_ll, total_steps = 0.0, 0
-    while total_steps < min(steps, s.samples_steps):
-        sampled = [t.trace for t in sample_traces(pomdp.topomap, truth, rng, n_traces=1, params=one_chain)]
-        ll, n, dropped = score_traces(pomdp, params, sampled, settings)
-        total_ll, total_steps = total_ll + ll - dropped * DROP_NATS, total_steps + n + dropped
-        if n + dropped == 0:
-            break
-    return total_ll / max(1, total_steps)
+def wall_openings(fit: Fit) -> tuple[float, float, float]:
+    """How often the side sensors report an opening beside what the map says is a wall:
+    (expected readings beside walls, the learned rate, the evidence in bits that the rate
+    is above the factory model's). A map of another building leaves the learner no way to
+    explain the logs' openings but as sensor noise beside its walls; one missing door
+    barely moves the rate."""
+    wall, opening = int(SensorClass.WALL), [int(Report.SMALL), int(Report.MEDIUM), int(Report.LARGE)]
+    counts = fit.sensor_counts[[int(Sensor.LEFT), int(Sensor.RIGHT)], wall, :]
+    n = float(counts.sum())
+    k = float(counts[:, opening].sum())
+    p0 = float(factory_sensor_model()[int(Sensor.LEFT), wall, opening].sum())
+    if n <= 0:
+        return 0.0, 0.0, 0.0
+    p1 = min(max(k / n, 1e-12), 1 - 1e-12)
+    if p1 <= p0:
+        return n, p1, 0.0
+    nats = k * math.log(p1 / p0) + (n - k) * math.log((1 - p1) / (1 - p0))
+    return n, p1, nats * BITS
 
 
 def _distinct(findings: Sequence[Finding]) -> list[Finding]:
@@ -364,13 +376,16 @@ def check_map(
     topomap = pomdp.topomap
     base = fit_map(topomap, pomdp.bounds, params, traces, settings, s.iterations)
     votes = collect_votes(base.pomdp, base.params, logs)
+    deadline = None if s.budget_seconds is None else started + 0.6 * s.budget_seconds
     candidates = _shortlist(
         _structure_candidates(base.pomdp, votes, s, everything=True) + _bound_candidates(base, settings),
-        base, traces, settings, s,
+        base, traces, settings, s, deadline,
     )
     scored: list[Finding] = []
     best_fit = base
-    for candidate in candidates:
+    for k, candidate in enumerate(candidates):
+        if s.budget_seconds is not None and k >= 3 and time.perf_counter() > started + 0.9 * s.budget_seconds:
+            break
         got = _score(candidate, base, traces, settings, s)
         if got is None:
             continue
@@ -383,16 +398,16 @@ def check_map(
     findings = [f for f in ranked if f.evidence_bits >= s.threshold_bits]
 
     steps = base.steps + base.dropped
-    sampled = _sampled_nats_per_step(base, settings, s, steps) if steps else 0.0
-    shortfall = sampled - best_fit.nats_per_step
+    readings, rate, mismatch_bits = wall_openings(base)
+    _, best_rate, best_bits = wall_openings(best_fit)
     notes: list[str] = []
-    if steps and shortfall > s.mismatch_nats_per_step:
-        bits = (sampled - base.nats_per_step - s.mismatch_nats_per_step) * steps * BITS
+    if best_rate > s.mismatch_rate and best_bits >= s.threshold_bits:
         mismatch = Finding(
-            "map_mismatch", "", None, bits,
-            f"the logs score {base.nats_per_step * BITS:.2f} bits/step under the learned model "
-            f"({best_fit.nats_per_step * BITS:.2f} with the best single edit), its own samples "
-            f"{sampled * BITS:.2f}; {base.dropped} of {steps} steps no state explains",
+            "map_mismatch", "", None, mismatch_bits,
+            f"the side sensors report an opening beside {100 * rate:.1f} % of the walls the map "
+            f"has ({readings:.0f} readings; {100 * best_rate:.1f} % with the best single edit; "
+            f"{base.dropped} of {steps} steps no state explains): no alignment of the logs with "
+            "this map explains where they see openings",
             "check that this is the map of the building (and floor) the logs were recorded in",
         )
         findings = [mismatch]
@@ -405,7 +420,7 @@ def check_map(
         unused_corridors=unused,
         threshold_bits=s.threshold_bits,
         nats_per_step=base.nats_per_step,
-        sampled_nats_per_step=sampled,
+        wall_open_rate=rate,
         seconds=time.perf_counter() - started,
         notes=tuple(notes),
     )

@@ -1,0 +1,189 @@
+"""growbw check: each kind of map error found on a small hand-built building, a correct map
+clean, bad input refused in one line."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from pipeline.check import check_map, edited_map, one_line
+from pipeline.check.edits import AddOpening, AddSpur, RemoveCorridor, SetHeading, write_fixed_map
+from pipeline.learn.grow_bw import learn
+from pipeline.model.topomap import Heading, load_map, parse_map
+from pipeline.model.traces import traces_to_table
+from pipeline.settings import LearnSettings
+from pipeline.sim.sampling import sample_traces
+from pipeline.tables import table_schema, write_table
+from stages.cli import app
+
+SEED = 7
+TRUTH = {"ab": 4, "bc": 5, "cd": 3, "bs": 3}
+# A - ab - B - bc - C, a spur bs south of B to S, cd north of C to D; doors north of B, east of D
+BUILDING = {
+    "name": "test",
+    "nodes": {"A": {}, "B": {"openings": ["N"]}, "C": {}, "D": {"openings": ["E"]}, "S": {}},
+    "corridors": {
+        "ab": {"from": "A", "to": "B", "heading": "E"},
+        "bc": {"from": "B", "to": "C", "heading": "E"},
+        "cd": {"from": "C", "to": "D", "heading": "N"},
+        "bs": {"from": "B", "to": "S", "heading": "S"},
+    },
+}
+SETTINGS = LearnSettings(seed=SEED, workers=1, iterations=30)
+
+
+def _map(spec: dict):  # noqa: ANN202
+    return parse_map(copy.deepcopy(spec), source="test.yaml")
+
+
+@pytest.fixture(scope="module")
+def traces():  # noqa: ANN201
+    print(f"seed {SEED}")
+    rng = np.random.default_rng(SEED)
+    return [s.trace for s in sample_traces(_map(BUILDING), TRUTH, rng, n_traces=2, coverage=8)]
+
+
+def _check(spec: dict, traces):  # noqa: ANN001, ANN202
+    topomap = _map(spec)
+    result = learn(topomap, traces, SETTINGS)
+    return check_map(result.pomdp, result.params, traces, SETTINGS)
+
+
+def _broken(change) -> dict:  # noqa: ANN001
+    spec = copy.deepcopy(BUILDING)
+    change(spec)
+    return spec
+
+
+def test_a_correct_map_stays_clean(traces) -> None:  # noqa: ANN001
+    check = _check(BUILDING, traces)
+    assert check.fits, [(f.kind, f.place, f.evidence_bits) for f in check.findings]
+    assert one_line(check, "RUN").startswith("map check: the map fits")
+
+
+def test_missing_opening(traces) -> None:  # noqa: ANN001
+    check = _check(_broken(lambda s: s["nodes"].__setitem__("B", {})), traces)
+    top = check.findings[0]
+    assert (top.kind, top.place, top.heading) == ("missing_opening", "B", "N")
+    assert top.evidence_bits >= check.threshold_bits
+    assert isinstance(top.edit, AddOpening)
+
+
+def test_extra_opening(traces) -> None:  # noqa: ANN001
+    check = _check(_broken(lambda s: s["nodes"].__setitem__("C", {"openings": ["S"]})), traces)
+    top = check.findings[0]
+    assert (top.kind, top.place, top.heading) == ("extra_opening", "C", "S")
+
+
+def test_unmapped_passage(traces) -> None:  # noqa: ANN001
+    def drop_spur(spec: dict) -> None:
+        del spec["corridors"]["bs"], spec["nodes"]["S"]
+
+    check = _check(_broken(drop_spur), traces)
+    top = check.findings[0]
+    assert (top.kind, top.place, top.heading) == ("unmapped_passage", "B", "S")
+    assert isinstance(top.edit, AddSpur)
+
+
+def test_wrong_heading(traces) -> None:  # noqa: ANN001
+    check = _check(_broken(lambda s: s["corridors"]["cd"].__setitem__("heading", "S")), traces)
+    top = check.findings[0]
+    assert (top.kind, top.place) == ("wrong_heading", "cd")
+    assert top.edit == SetHeading("cd", Heading.N)
+
+
+def test_length_conflict_with_a_sketch(traces) -> None:  # noqa: ANN001
+    check = _check(_broken(lambda s: s["corridors"]["bc"].__setitem__("sketch_m", 14)), traces)
+    assert [(f.kind, f.place) for f in check.findings][:1] == [("length_conflict", "bc")]
+
+
+def test_map_mismatch() -> None:
+    """The example hallway's traces (16 doors and junctions along 50 m) against this building's map."""
+    from tests.helpers import EXAMPLES
+    from pipeline.model.truth import load_truth
+
+    hallway = load_map(EXAMPLES / "hallway" / "map.yaml")
+    truth = load_truth(EXAMPLES / "hallway" / "truth.csv", hallway)
+    rng = np.random.default_rng(SEED)
+    logs = [s.trace for s in sample_traces(hallway, dict(truth), rng, n_traces=1, coverage=1)]
+    check = _check(BUILDING, logs)
+    assert [f.kind for f in check.findings] == ["map_mismatch"]
+    assert check.findings[0].place == "" and check.findings[0].heading is None
+
+
+def test_edits_keep_the_map_valid() -> None:
+    topomap = _map(BUILDING)
+    fewer = edited_map(topomap, [RemoveCorridor("bs")])
+    assert "S" not in fewer.nodes and "bs" not in fewer.corridors
+    more = edited_map(topomap, [AddSpur("C", Heading.E, "CE", "ce")])
+    assert more.exits("C")[Heading.E] == "ce"
+
+
+def test_fix_keeps_comments(tmp_path: Path) -> None:
+    source = tmp_path / "map.yaml"
+    source.write_text(
+        "# my building\nname: test\nnodes:\n  A: {}   # west end\n  B: {}\ncorridors:\n"
+        "  ab: {from: A, to: B, heading: E}   # the hall\n"
+    )
+    fixed = write_fixed_map(source, [AddOpening("B", Heading.N)], tmp_path / "fixed.yaml")
+    text = (tmp_path / "fixed.yaml").read_text()
+    assert "# my building" in text and "# west end" in text and "# the hall" in text
+    assert fixed.nodes["B"].openings == frozenset({Heading.N})
+    assert load_map(tmp_path / "fixed.yaml").nodes["B"].openings == frozenset({Heading.N})
+
+
+@pytest.fixture(scope="module")
+def learned_run(tmp_path_factory, traces):  # noqa: ANN001, ANN201
+    """A run learned by `growbw learn` from a reports table, against a map without B's door."""
+    from stages.learn import learn_reports
+
+    root = tmp_path_factory.mktemp("run")
+    reports = root / "reports.parquet"
+    write_table(traces_to_table(traces), reports)
+    map_path = root / "map.yaml"
+    map_path.write_text(
+        "# the test building, B's door forgotten\nname: test\nnodes:\n  A: {}\n  B: {}\n  C: {}\n"
+        "  D: {openings: [E]}\n  S: {}\ncorridors:\n  ab: {from: A, to: B, heading: E}\n"
+        "  bc: {from: B, to: C, heading: E}\n  cd: {from: C, to: D, heading: N}\n"
+        "  bs: {from: B, to: S, heading: S}\n"
+    )
+    outcome = learn_reports([reports], map_path, root / "out", SETTINGS)
+    return root, map_path, outcome
+
+
+def test_learn_checks_at_its_end(learned_run) -> None:  # noqa: ANN001
+    root, _, outcome = learned_run
+    table = pq.read_table(root / "out" / "map_issues.parquet")
+    assert table.schema.equals(table_schema("map_issues"), check_metadata=False)
+    rows = table.to_pylist()
+    assert rows[0]["kind"] == "missing_opening" and rows[0]["place"] == "B" and rows[0]["rank"] == 1
+    assert one_line(outcome.check, root / "out").startswith("map check: 1 finding (strongest: missing_opening at B N")
+
+
+def test_check_command_exit_codes_and_fix(learned_run, tmp_path: Path) -> None:  # noqa: ANN001
+    root, map_path, _ = learned_run
+    catalog = str(tmp_path / "c.duckdb")
+    fixed = tmp_path / "fixed.yaml"
+    got = CliRunner().invoke(app, ["check", str(root / "out"), "--map", str(map_path), "--fix", str(fixed), "--catalog", catalog])
+    assert got.exit_code == 1, got.output
+    assert "missing_opening" in got.output
+    assert "# the test building" in fixed.read_text()
+    assert load_map(fixed).nodes["B"].openings == frozenset({Heading.N})
+
+
+def test_bad_input_is_one_line_and_exit_2(learned_run, tmp_path: Path) -> None:  # noqa: ANN001
+    root, _, _ = learned_run
+    catalog = str(tmp_path / "c.duckdb")
+    got = CliRunner().invoke(app, ["check", str(tmp_path), "--catalog", catalog])
+    assert got.exit_code == 2
+    assert "not a learned run" in got.output and len(got.output.strip().splitlines()) == 1
+    other = tmp_path / "other.yaml"
+    other.write_text("name: x\nnodes:\n  A: {}\n  B: {}\ncorridors:\n  ab: {from: A, to: B, heading: N}\n")
+    got = CliRunner().invoke(app, ["check", str(root / "out"), "--map", str(other), "--catalog", catalog])
+    assert got.exit_code == 2
+    assert "not the map run" in got.output and len(got.output.strip().splitlines()) == 1
