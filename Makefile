@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed-stamp
 SEED   ?= 1
 ARGS   ?=
 
-.PHONY: setup test learn paper matrix nightly localization bench clean help
+.PHONY: setup test learn paper matrix check-matrix nightly localization bench clean help
 
 help:
 	@echo "make setup                         create .venv with growbw installed"
@@ -14,6 +14,7 @@ help:
 	@echo "make test                          run the tests"
 	@echo "make paper                         the paper's Table 1 on the koenig96 example"
 	@echo "make matrix                        every example x sensor x container, simulated and learned"
+	@echo "make check-matrix                  example maps broken on purpose: does growbw check find the errors?"
 	@echo "make nightly FLEET=dir SITE=name   the fleet batch"
 	@echo "make localization                  how the learned model helps localisation (held-out logs)"
 	@echo "make bench                         speed and memory against their targets (data/derived/bench.json)"
@@ -49,6 +50,9 @@ paper: $(STAMP)
 
 matrix: $(STAMP)
 	$(BIN)/python -m stages.matrix $(ARGS)
+
+check-matrix: $(STAMP)
+	$(BIN)/python -m stages.check_matrix $(ARGS)
 
 nightly: $(STAMP)
 	@test -n "$(FLEET)" || { echo "make nightly needs FLEET=dir (and SITE=name)"; exit 2; }

@@ -32,3 +32,5 @@ CREATE OR REPLACE VIEW robot_sensor_model AS SELECT * FROM read_parquet({files},
 CREATE OR REPLACE VIEW robot_actuator_model AS SELECT * FROM read_parquet({files}, union_by_name = true);
 -- view: fleet_health
 CREATE OR REPLACE VIEW fleet_health AS SELECT * FROM read_parquet({files}, union_by_name = true);
+-- view: map_issues
+CREATE OR REPLACE VIEW map_issues AS SELECT * FROM read_parquet({files}, union_by_name = true);

@@ -8,7 +8,7 @@ file, the map with the findings' edits applied (comments kept).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 from pipeline.check import CheckResult, CheckSettings, check_map, map_issues_table, write_fixed_map
@@ -106,10 +106,6 @@ def check_run(
         if differs:
             raise MapError(f"{map_path}: not the map run {run_id or run_dir} learned with: {differs}")
     logs = [t for path in run_reports(run_dir) for t in read_reports(path)]
-    if check is None or check.budget_seconds is None:
-        runs = run_dir / "runs.parquet"
-        seconds = read_table("runs", runs).column("seconds")[0].as_py() if runs.exists() else None
-        check = replace(check or CheckSettings(), budget_seconds=seconds)
     result = check_learned(model.pomdp, model.params, logs, run_dir, run_id, check=check)
     report_run(run_dir, None)
     fixed = None

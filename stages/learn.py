@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from pipeline.check import CheckResult, CheckSettings
+from pipeline.check import CheckResult
 from pipeline.errors import ReportsError
 from pipeline.learn.grow_bw import LearnResult, LearnSettings, learn
 from pipeline.hashing import digest_strings, file_digest
@@ -144,9 +144,7 @@ def learn_reports(
         write_table(table, out_dir / f"{name}.parquet")
     write_table(runs_table(result, info), out_dir / "runs.parquet")
     atomic_write_text(out_dir / REPORTS_LIST, "".join(f"{p.resolve()}\n" for p in report_paths))
-    check = check_learned(
-        result.pomdp, result.params, logs, out_dir, run_id, settings, CheckSettings(budget_seconds=result.seconds)
-    )
+    check = check_learned(result.pomdp, result.params, logs, out_dir, run_id, settings)
     report_run(out_dir, result)
     # the stamp last: the directory is complete when it says this run
     atomic_write_text(out_dir / STAMP, run_id + "\n")

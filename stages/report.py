@@ -45,7 +45,7 @@ def write_pictures(run_dir: Path, topomap: TopoMap, truth: Mapping[str, int] | N
     plots.mkdir(exist_ok=True)
     corridors = _rows(run_dir, "corridors")
     groups = {r["corridor"]: r["grp"] for r in corridors}
-    out = save_figure(map_figure(topomap, corridors, truth), plots / "map")
+    out = save_figure(map_figure(topomap, corridors, truth, issues=_rows(run_dir, "map_issues")), plots / "map")
     out += save_figure(lengths_figure(_rows(run_dir, "corridor_lengths"), groups), plots / "lengths")
     out += save_figure(bounds_figure(_rows(run_dir, "rounds")), plots / "bounds")
     posteriors = _rows(run_dir, "posteriors")
@@ -80,6 +80,7 @@ def write_report(run_dir: Path) -> Path:
             text = svg.read_text()
             parts.append(f"<h2>{title}</h2>" + text[text.index("<svg"):])
     for name, columns in (
+        ("map_issues", ["rank", "kind", "place", "heading", "evidence_bits", "detail", "suggestion"]),
         ("corridors", ["corridor", "grp", "learned_length_m", "probability", "min_m", "max_m", "open_ended", "sketch_m"]),
         ("metrics", ["corridor_mistakes", "corridors", "group_mistakes", "groups", "tolerance_m", "max_error_m"]),
         ("usage", ["log_id", "steps", "usable_steps", "unexplained_steps", "used_steps", "pieces", "used_fraction"]),

@@ -25,7 +25,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from pipeline.tables import atomic_write_bytes  # noqa: E402
-from pipeline.model.topomap import TopoMap  # noqa: E402
+from pipeline.model.topomap import Heading, TopoMap  # noqa: E402
 
 __all__ = [
     "learned_layout",
@@ -75,8 +75,10 @@ def map_figure(
     corridors: Sequence[Mapping],
     truth: Mapping[str, int] | None = None,
     title: str | None = None,
+    issues: Sequence[Mapping] = (),
 ) -> Figure:
-    """The map to the learned scale. `corridors`: rows of the `corridors` table."""
+    """The map to the learned scale. `corridors`: rows of the `corridors` table; `issues`:
+    rows of `map_issues`, marked where they are (a ring at a node, or a corridor's middle)."""
     rows = {r["corridor"]: r for r in corridors}
     learned = {name: float(rows[name]["learned_length_m"]) for name in topomap.corridors}
     xy = learned_layout(topomap, learned)
@@ -110,10 +112,28 @@ def map_figure(
             dx, dy = side.unit
             door = ax.plot([x, x + dx * 0.03 * span], [y, y + dy * 0.03 * span], color="steelblue", lw=2)[0]
             door.set_gid(f"door:{name}:{side.name}")
+    for issue in issues:
+        place, side = issue["place"], issue.get("heading")
+        if place in topomap.nodes:
+            x, y = xy[place]
+            if side:
+                dx, dy = Heading[side].unit
+                x, y = x + dx * 0.04 * span, y + dy * 0.04 * span
+        elif place in topomap.corridors:
+            c = topomap.corridors[place]
+            x, y = (np.asarray(xy[c.start]) + np.asarray(xy[c.end])) / 2
+        else:
+            continue
+        ring = ax.plot([x], [y], "o", mfc="none", mec="darkorange", ms=16, mew=2.5)[0]
+        ring.set_gid(f"issue:{issue['rank']}:{issue['kind']}:{place}")
+        ax.text(x, y - 0.035 * span, f"{issue['rank']}: {issue['kind']}", fontsize=7, ha="center",
+                color="darkorange")
+    mismatch = [i for i in issues if i["kind"] == "map_mismatch"]
     ax.set_aspect("equal")
     ax.set_xlabel("x (m, east)")
     ax.set_ylabel("y (m, north)")
-    ax.set_title(title or f"{topomap.name}: learned lengths (colour: probability)")
+    ax.set_title(title or f"{topomap.name}: learned lengths (colour: probability)"
+                 + ("\nmap check: this map does not fit the logs (map_mismatch)" if mismatch else ""))
     ax.margins(0.08)
     fig.tight_layout()
     return fig
