@@ -11,7 +11,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.check import CheckResult, CheckSettings, check_map, map_issues_table, write_fixed_map
+from pipeline.check import (
+    CheckResult,
+    CheckSettings,
+    check_map,
+    map_issues_table,
+    write_fixed_map,
+)
 from pipeline.errors import GrowbwError, MapError
 from pipeline.model.params import ModelParams
 from pipeline.model.pomdp import Pomdp
@@ -20,7 +26,7 @@ from pipeline.model.traces import Trace, read_reports
 from pipeline.settings import GrowSettings, LearnSettings
 from pipeline.tables import read_table, write_table
 
-__all__ = ["REPORTS_LIST", "CheckOutcome", "run_reports", "check_learned", "check_run", "same_map"]
+__all__ = ["REPORTS_LIST", "CheckOutcome", "check_learned", "check_run", "run_reports", "same_map"]
 
 REPORTS_LIST = "reports.txt"
 """In a run's directory: the reports tables it learned from, one path a line."""

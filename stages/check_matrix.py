@@ -27,6 +27,7 @@ import numpy as np
 import typer
 from ruamel.yaml import YAML
 
+from pipeline.errors import MapError
 from pipeline.model.topomap import Heading, load_map, parse_map
 from pipeline.model.truth import load_truth
 from pipeline.settings import LearnSettings
@@ -98,7 +99,7 @@ def break_map(text: str, kind: str, truth: dict[str, int], rng: np.random.Genera
                 trial["corridors"][name]["heading"] = h.name
                 try:
                     parse_map(trial)
-                except Exception:
+                except MapError:
                     continue
                 choices.append((name, h))
     elif kind == "length_conflict":

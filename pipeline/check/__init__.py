@@ -2,22 +2,35 @@
 learned from, ranked by evidence in bits, with the edit that would fix each finding."""
 
 from pipeline.check.edits import MapEdit, edited_map, write_fixed_map
-from pipeline.check.findings import KINDS, CheckResult, Finding, format_findings, map_issues_table, one_line
-from pipeline.check.linter import MISMATCH_RATE, THRESHOLD_BITS, CheckSettings, check_map, with_threshold
+from pipeline.check.findings import (
+    KINDS,
+    CheckResult,
+    Finding,
+    format_findings,
+    map_issues_table,
+    one_line,
+)
+from pipeline.check.linter import (
+    MISMATCH_RATE,
+    THRESHOLD_BITS,
+    CheckSettings,
+    check_map,
+    with_threshold,
+)
 
 __all__ = [
     "KINDS",
-    "THRESHOLD_BITS",
     "MISMATCH_RATE",
-    "CheckSettings",
+    "THRESHOLD_BITS",
     "CheckResult",
+    "CheckSettings",
     "Finding",
     "MapEdit",
     "check_map",
-    "with_threshold",
     "edited_map",
-    "write_fixed_map",
-    "map_issues_table",
     "format_findings",
+    "map_issues_table",
     "one_line",
+    "with_threshold",
+    "write_fixed_map",
 ]

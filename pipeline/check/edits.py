@@ -21,14 +21,14 @@ from pipeline.model.topomap import Heading, TopoMap, map_to_spec, parse_map
 from pipeline.tables import atomic_write_text
 
 __all__ = [
-    "MapEdit",
     "AddOpening",
-    "RemoveOpening",
     "AddSpur",
-    "RemoveCorridor",
-    "SetHeading",
     "DropSketch",
+    "MapEdit",
     "RelaxBounds",
+    "RemoveCorridor",
+    "RemoveOpening",
+    "SetHeading",
     "edited_map",
     "write_fixed_map",
 ]

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.learn.baum_welch import baum_welch, expected_counts
+from pipeline.learn.baum_welch import baum_welch
 from pipeline.learn.estep import plan_e_step
 from pipeline.learn.grow_bw import make_priors, regrid_lengths
 from pipeline.learn.inference import ModelArrays, forward_blocks
@@ -27,7 +27,13 @@ from pipeline.model.traces import Trace
 from pipeline.settings import LearnSettings
 
 __all__ = [
-    "DROP_NATS", "BITS", "Fit", "fit_map", "carry_over", "score_traces", "forward_score", "with_side_classes",
+    "BITS",
+    "DROP_NATS",
+    "Fit",
+    "carry_over",
+    "fit_map",
+    "forward_score",
+    "with_side_classes",
 ]
 
 DROP_NATS = 12.0
@@ -62,7 +68,7 @@ class Fit:
         return self.score / max(1, self.steps + self.dropped)
 
 
-def _plan(pomdp: Pomdp, traces: Sequence[Trace], settings: LearnSettings):  # noqa: ANN202
+def _plan(pomdp: Pomdp, traces: Sequence[Trace], settings: LearnSettings):
     return plan_e_step(
         pomdp.n_states, pomdp.n_transitions, max((len(t) for t in traces), default=0),
         settings.memory_mb, settings.workers, settings.e_step,
@@ -119,14 +125,6 @@ def fit_map(
     )
     sensor = counts.sensor if counts is not None else np.zeros_like(params.sensor)
     return Fit(pomdp, result.params, result.log_likelihood, result.steps, result.dropped, per_group, sensor)
-
-
-def score_traces(
-    pomdp: Pomdp, params: ModelParams, traces: Sequence[Trace], settings: LearnSettings
-) -> tuple[float, int, int]:
-    """One E-step: (log-likelihood of the explained steps, steps, unexplained steps)."""
-    stats = expected_counts(pomdp, params, traces, plan=_plan(pomdp, traces, settings))
-    return stats.log_likelihood, stats.steps, stats.dropped
 
 
 def forward_score(arrays: ModelArrays, traces: Sequence[Trace]) -> float:

@@ -10,7 +10,7 @@ import pyarrow as pa
 from pipeline.check.edits import MapEdit
 from pipeline.tables import make_table
 
-__all__ = ["KINDS", "Finding", "CheckResult", "map_issues_table", "format_findings", "one_line"]
+__all__ = ["KINDS", "CheckResult", "Finding", "format_findings", "map_issues_table", "one_line"]
 
 KINDS = (
     "missing_opening", "extra_opening", "unmapped_passage", "wrong_heading", "length_conflict",

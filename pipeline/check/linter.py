@@ -11,8 +11,8 @@
    A corridor's `sketch_m` is a prior, not structure: its evidence is the Bayes factor of
    the learned lengths under a uniform prior against under the sketch's.
 3. Findings are the edits above the threshold, strongest first, one per place.
-4. `map_mismatch`: the logs' log-likelihood per step falls short of what the learned model
-   gives its own samples by more than `MISMATCH_NATS_PER_STEP`, even after the best edit.
+4. `map_mismatch`: the side sensors report openings beside what the map says are walls at a
+   rate above `MISMATCH_RATE`, even with the best single edit (`wall_openings`).
 """
 
 from __future__ import annotations
@@ -37,18 +37,16 @@ from pipeline.check.edits import (
 )
 from pipeline.check.evidence import (
     BITS,
-    DROP_NATS,
     Fit,
     carry_over,
     fit_map,
     forward_score,
-    score_traces,
     with_side_classes,
 )
 from pipeline.check.findings import CheckResult, Finding
 from pipeline.check.votes import Votes, collect_votes
 from pipeline.errors import MapError
-from pipeline.learn.grow_bw import length_guess
+from pipeline.learn.inference import model_arrays
 from pipeline.model.params import (
     LengthBounds,
     ModelParams,
@@ -56,15 +54,13 @@ from pipeline.model.params import (
     Sensor,
     SensorClass,
     factory_sensor_model,
-    sketch_lengths,
 )
-from pipeline.learn.inference import model_arrays
 from pipeline.model.pomdp import Pomdp, compile_pomdp
 from pipeline.model.topomap import Heading, TopoMap
 from pipeline.model.traces import Trace
 from pipeline.settings import LearnSettings
 
-__all__ = ["CheckSettings", "check_map", "THRESHOLD_BITS", "MISMATCH_RATE"]
+__all__ = ["MISMATCH_RATE", "THRESHOLD_BITS", "CheckSettings", "check_map"]
 
 THRESHOLD_BITS = 10.0
 """Evidence a finding needs; set from the false alarms on correct maps (README)."""
@@ -158,14 +154,14 @@ def _structure_candidates(pomdp: Pomdp, votes: Votes, s: CheckSettings, everythi
                             f"but the map has it leave {c.start} heading {c.heading.name}", sites))
                 continue
             unused = cls == SensorClass.CORRIDOR and votes.corridor_steps[corridor_index[exits[side]]] < 1.0
-            if cls == SensorClass.DOOR or unused:
-                if everything or (seen >= s.min_votes + 1 and opened <= 0.2 * seen):
-                    edit: MapEdit = RemoveOpening(node, side) if cls == SensorClass.DOOR else RemoveCorridor(exits[side])
-                    out.append(_Candidate(
-                        "extra_opening", node, side, edit, seen - opened,
-                        f"every pass saw a wall at {node} side {side.name} ({seen:.1f} readings, "
-                        f"{opened:.1f} of an opening), where the map has "
-                        + ("an opening" if cls == SensorClass.DOOR else f"corridor {exits[side]}"), site))
+            walled_in_logs = seen >= s.min_votes + 1 and opened <= 0.2 * seen
+            if (cls == SensorClass.DOOR or unused) and (everything or walled_in_logs):
+                edit: MapEdit = RemoveOpening(node, side) if cls == SensorClass.DOOR else RemoveCorridor(exits[side])
+                out.append(_Candidate(
+                    "extra_opening", node, side, edit, seen - opened,
+                    f"every pass saw a wall at {node} side {side.name} ({seen:.1f} readings, "
+                    f"{opened:.1f} of an opening), where the map has "
+                    + ("an opening" if cls == SensorClass.DOOR else f"corridor {exits[side]}"), site))
     return out
 
 
@@ -243,7 +239,8 @@ def _sketch_findings(fit: Fit, settings: LearnSettings) -> list[Finding]:
 
 def _score(
     candidate: _Candidate, base: Fit, traces: Sequence[Trace], settings: LearnSettings, s: CheckSettings
-) -> Finding | None:
+) -> tuple[Finding, Fit] | None:
+    """The candidate's finding, its evidence from a few EM iterations of the edited map."""
     try:
         new_map = _candidate_map(base.pomdp.topomap, candidate.edit)
     except MapError:
@@ -258,7 +255,7 @@ def _score(
     return Finding(
         candidate.kind, candidate.place, candidate.side.name if candidate.side is not None else None,
         bits, candidate.detail, candidate.edit.describe(), candidate.edit, candidate.sites,
-    ), fit  # type: ignore[return-value]
+    ), fit
 
 
 def _candidate_map(topomap: TopoMap, edit: MapEdit) -> TopoMap:
@@ -389,7 +386,7 @@ def check_map(
         got = _score(candidate, base, traces, settings, s)
         if got is None:
             continue
-        finding, fit = got  # type: ignore[misc]
+        finding, fit = got
         scored.append(finding)
         if fit.score > best_fit.score:
             best_fit = fit

@@ -29,7 +29,7 @@ from pipeline.model.params import Action, ModelParams, Report
 from pipeline.model.pomdp import Pomdp
 from pipeline.model.traces import NO_READING, Trace
 
-__all__ = ["Votes", "collect_votes", "SENSOR_SIDE_OFFSET"]
+__all__ = ["SENSOR_SIDE_OFFSET", "Votes", "collect_votes"]
 
 SENSOR_SIDE_OFFSET = (0, 3, 1)
 """Quarter turns clockwise from the robot's heading to the side each sensor (front, left,
@@ -52,7 +52,7 @@ class Votes:
 
     @classmethod
     def empty(cls, n_nodes: int, n_corridors: int) -> Votes:
-        z = lambda: np.zeros((n_nodes, 4))  # noqa: E731
+        z = lambda: np.zeros((n_nodes, 4))
         return cls(z(), z(), z(), z(), np.zeros(n_corridors))
 
 
@@ -61,7 +61,7 @@ def _node_beliefs(beliefs: np.ndarray, n_nodes: int) -> np.ndarray:
     return beliefs[:, : 4 * n_nodes].reshape(len(beliefs), n_nodes, 4)
 
 
-def _segments(pomdp: Pomdp, params: ModelParams, trace: Trace):  # noqa: ANN202
+def _segments(pomdp: Pomdp, params: ModelParams, trace: Trace):
     """The explained stretches of a trace as (start, posterior), and the breaks between
     them: after a step no state explains the pose is unknown again."""
     start = 0

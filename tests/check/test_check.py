@@ -12,7 +12,13 @@ import pytest
 from typer.testing import CliRunner
 
 from pipeline.check import check_map, edited_map, one_line
-from pipeline.check.edits import AddOpening, AddSpur, RemoveCorridor, SetHeading, write_fixed_map
+from pipeline.check.edits import (
+    AddOpening,
+    AddSpur,
+    RemoveCorridor,
+    SetHeading,
+    write_fixed_map,
+)
 from pipeline.learn.grow_bw import learn
 from pipeline.model.topomap import Heading, load_map, parse_map
 from pipeline.model.traces import traces_to_table
@@ -37,36 +43,36 @@ BUILDING = {
 SETTINGS = LearnSettings(seed=SEED, workers=1, iterations=30)
 
 
-def _map(spec: dict):  # noqa: ANN202
+def _map(spec: dict):
     return parse_map(copy.deepcopy(spec), source="test.yaml")
 
 
 @pytest.fixture(scope="module")
-def traces():  # noqa: ANN201
+def traces():
     print(f"seed {SEED}")
     rng = np.random.default_rng(SEED)
     return [s.trace for s in sample_traces(_map(BUILDING), TRUTH, rng, n_traces=2, coverage=8)]
 
 
-def _check(spec: dict, traces):  # noqa: ANN001, ANN202
+def _check(spec: dict, traces):
     topomap = _map(spec)
     result = learn(topomap, traces, SETTINGS)
     return check_map(result.pomdp, result.params, traces, SETTINGS)
 
 
-def _broken(change) -> dict:  # noqa: ANN001
+def _broken(change) -> dict:
     spec = copy.deepcopy(BUILDING)
     change(spec)
     return spec
 
 
-def test_a_correct_map_stays_clean(traces) -> None:  # noqa: ANN001
+def test_a_correct_map_stays_clean(traces) -> None:
     check = _check(BUILDING, traces)
     assert check.fits, [(f.kind, f.place, f.evidence_bits) for f in check.findings]
     assert one_line(check, "RUN").startswith("map check: the map fits")
 
 
-def test_missing_opening(traces) -> None:  # noqa: ANN001
+def test_missing_opening(traces) -> None:
     check = _check(_broken(lambda s: s["nodes"].__setitem__("B", {})), traces)
     top = check.findings[0]
     assert (top.kind, top.place, top.heading) == ("missing_opening", "B", "N")
@@ -74,13 +80,13 @@ def test_missing_opening(traces) -> None:  # noqa: ANN001
     assert isinstance(top.edit, AddOpening)
 
 
-def test_extra_opening(traces) -> None:  # noqa: ANN001
+def test_extra_opening(traces) -> None:
     check = _check(_broken(lambda s: s["nodes"].__setitem__("C", {"openings": ["S"]})), traces)
     top = check.findings[0]
     assert (top.kind, top.place, top.heading) == ("extra_opening", "C", "S")
 
 
-def test_unmapped_passage(traces) -> None:  # noqa: ANN001
+def test_unmapped_passage(traces) -> None:
     def drop_spur(spec: dict) -> None:
         del spec["corridors"]["bs"], spec["nodes"]["S"]
 
@@ -90,22 +96,22 @@ def test_unmapped_passage(traces) -> None:  # noqa: ANN001
     assert isinstance(top.edit, AddSpur)
 
 
-def test_wrong_heading(traces) -> None:  # noqa: ANN001
+def test_wrong_heading(traces) -> None:
     check = _check(_broken(lambda s: s["corridors"]["cd"].__setitem__("heading", "S")), traces)
     top = check.findings[0]
     assert (top.kind, top.place) == ("wrong_heading", "cd")
     assert top.edit == SetHeading("cd", Heading.N)
 
 
-def test_length_conflict_with_a_sketch(traces) -> None:  # noqa: ANN001
+def test_length_conflict_with_a_sketch(traces) -> None:
     check = _check(_broken(lambda s: s["corridors"]["bc"].__setitem__("sketch_m", 14)), traces)
     assert [(f.kind, f.place) for f in check.findings][:1] == [("length_conflict", "bc")]
 
 
 def test_map_mismatch() -> None:
     """The example hallway's traces (16 doors and junctions along 50 m) against this building's map."""
-    from tests.helpers import EXAMPLES
     from pipeline.model.truth import load_truth
+    from tests.helpers import EXAMPLES
 
     hallway = load_map(EXAMPLES / "hallway" / "map.yaml")
     truth = load_truth(EXAMPLES / "hallway" / "truth.csv", hallway)
@@ -138,7 +144,7 @@ def test_fix_keeps_comments(tmp_path: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def learned_run(tmp_path_factory, traces):  # noqa: ANN001, ANN201
+def learned_run(tmp_path_factory, traces):
     """A run learned by `growbw learn` from a reports table, against a map without B's door."""
     from stages.learn import learn_reports
 
@@ -156,7 +162,7 @@ def learned_run(tmp_path_factory, traces):  # noqa: ANN001, ANN201
     return root, map_path, outcome
 
 
-def test_learn_checks_at_its_end(learned_run) -> None:  # noqa: ANN001
+def test_learn_checks_at_its_end(learned_run) -> None:
     root, _, outcome = learned_run
     table = pq.read_table(root / "out" / "map_issues.parquet")
     assert table.schema.equals(table_schema("map_issues"), check_metadata=False)
@@ -165,7 +171,7 @@ def test_learn_checks_at_its_end(learned_run) -> None:  # noqa: ANN001
     assert one_line(outcome.check, root / "out").startswith("map check: 1 finding (strongest: missing_opening at B N")
 
 
-def test_check_command_exit_codes_and_fix(learned_run, tmp_path: Path) -> None:  # noqa: ANN001
+def test_check_command_exit_codes_and_fix(learned_run, tmp_path: Path) -> None:
     root, map_path, _ = learned_run
     catalog = str(tmp_path / "c.duckdb")
     fixed = tmp_path / "fixed.yaml"
@@ -176,7 +182,7 @@ def test_check_command_exit_codes_and_fix(learned_run, tmp_path: Path) -> None: 
     assert load_map(fixed).nodes["B"].openings == frozenset({Heading.N})
 
 
-def test_bad_input_is_one_line_and_exit_2(learned_run, tmp_path: Path) -> None:  # noqa: ANN001
+def test_bad_input_is_one_line_and_exit_2(learned_run, tmp_path: Path) -> None:
     root, _, _ = learned_run
     catalog = str(tmp_path / "c.duckdb")
     got = CliRunner().invoke(app, ["check", str(tmp_path), "--catalog", catalog])
