@@ -41,7 +41,7 @@ from pipeline.learn.grow_bw import LearnSettings
 from pipeline.hashing import tree_digest, tree_files, tree_stat
 from pipeline.model.params import ModelParams
 from pipeline.results.learned import actuator_model_table, corridor_lengths_table, corridors_table, sensor_model_table
-from pipeline.check import check_map, map_issues_table
+from pipeline.check import CheckSettings, check_map, map_issues_table
 from pipeline.tables import atomic_replace, make_table, temporary_dir_beside, write_table
 from pipeline.model.topomap import TopoMap, load_map
 from pipeline.model.traces import Trace, read_reports
@@ -320,7 +320,7 @@ def _learn_nights(
             write_model_json(built / "model.json", result.pomdp, site_model)
             # the map check per version: a fleet whose building changed should notice
             logs = [t for robot_traces in traces.values() for t in robot_traces]
-            check = check_map(result.pomdp, site_model, logs, settings)
+            check = check_map(result.pomdp, site_model, logs, settings, CheckSettings(budget_seconds=result.seconds))
             write_table(map_issues_table(check, f"{site}/v{version}"), built / "map_issues.parquet")
             atomic_replace(built, target, scratch)
         finally:

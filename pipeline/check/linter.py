@@ -65,7 +65,7 @@ __all__ = ["MISMATCH_RATE", "THRESHOLD_BITS", "CheckSettings", "check_map"]
 THRESHOLD_BITS = 10.0
 """Evidence a finding needs; set from the false alarms on correct maps (README)."""
 
-MISMATCH_RATE = 0.02
+MISMATCH_RATE = 0.035
 """Openings reported beside walls, per reading, that no correct map leaves (README)."""
 
 
