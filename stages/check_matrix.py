@@ -16,6 +16,7 @@ hospital map, where it is at hand).
 from __future__ import annotations
 
 import json
+import os
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -35,7 +36,8 @@ from pipeline.tables import atomic_write_text, read_table
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 BROKEN_KINDS = ("missing_opening", "extra_opening", "unmapped_passage", "wrong_heading", "length_conflict")
-ACES = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "aces" / "bag"
+REAL_DATA = Path(os.environ.get("GROWBW_REAL_DATA", Path(__file__).resolve().parents[2] / "shared" / "data" / "real"))
+ACES = REAL_DATA / "aces" / "bag"
 
 app = typer.Typer(add_completion=False, pretty_exceptions_show_locals=False, rich_markup_mode=None)
 
