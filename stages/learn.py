@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pyarrow as pa
 
+from pipeline.check import CheckResult
 from pipeline.errors import MapError, ReportsError
 from pipeline.learn.estep import DEFAULT_MEMORY_MB, plan_e_step
 from pipeline.learn.grow_bw import LearnResult, LearnSettings, fixed_bounds, initial_bounds, learn
@@ -30,10 +31,11 @@ from pipeline.results.learned import (
     sensor_model_table,
 )
 from pipeline.results.rundir import STAMP, read_stamp, write_stamp
-from pipeline.tables import make_table, table_schema, write_table
+from pipeline.tables import atomic_write_text, make_table, table_schema, write_table
 from pipeline.model.pomdp import estimate_pomdp_size, require_fits
 from pipeline.model.topomap import TopoMap, load_map
 from pipeline.model.traces import Trace, read_reports
+from stages.check import REPORTS_LIST, check_learned
 from stages.discretise import discretise_if_needed
 from stages.ingest import ingest_log
 from stages.report import report_run
@@ -42,7 +44,7 @@ __all__ = ["LEARNED_TABLES", "LearnOutcome", "run_id_for", "learn_reports", "lea
 
 LEARNED_TABLES = (
     "corridors", "corridor_lengths", "sensor_model", "actuator_model", "rounds", "usage",
-    "posteriors", "runs",
+    "posteriors", "runs", "map_issues",
 )
 
 
@@ -57,6 +59,8 @@ class LearnOutcome:
     """What was odd about the inputs (e.g. a log cut by a power cut), one line each."""
     log_names: Mapping[str, str] = field(default_factory=dict)
     """log_id (a content hash) -> the log's file name, where the input was a log."""
+    check: CheckResult | None = None
+    """What `growbw check` found in the map at the end of learning."""
 
     def summary(self) -> str:
         """A table of learned against sketched lengths, and the run's figures."""
@@ -139,10 +143,12 @@ def learn_reports(
     for name, table in tables.items():
         write_table(table, out_dir / f"{name}.parquet")
     write_table(runs_table(result, info), out_dir / "runs.parquet")
+    atomic_write_text(out_dir / REPORTS_LIST, "".join(f"{p.resolve()}\n" for p in report_paths))
+    check = check_learned(result.pomdp, result.params, logs, out_dir, run_id, settings)
     report_run(out_dir, result)
     # the stamp last: the directory is complete when it says this run
     write_stamp(out_dir, run_id)
-    return LearnOutcome(run_id, out_dir, result, tables["usage"])
+    return LearnOutcome(run_id, out_dir, result, tables["usage"], check=check)
 
 
 def usage_table(

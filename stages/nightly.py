@@ -148,7 +148,10 @@ def _learn_nights(
             + (f", {result.dropped} unexplained step(s) left out" if result.dropped else "")
         )
         health = health_rows(site, version, night, result.counts, before)
-        target = write_version(version_dir(workspace, site, version, night), site, version, night, result, health, settings)
+        target = write_version(
+            version_dir(workspace, site, version, night), site, version, night, result, health, settings,
+            traces=[t for robot_traces in traces.values() for t in robot_traces],
+        )
         crash_point("written")
         ledger.record_version(
             con, site, version, night, target, [d for _, _, d in rows], len(traces), result.steps,

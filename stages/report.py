@@ -91,7 +91,7 @@ def write_pictures(run_dir: Path, topomap: TopoMap, marking: Marking | None = No
     corridors = _rows(run_dir, "corridors")
     groups = {r["corridor"]: r["grp"] for r in corridors}
     truth, tolerance = (marking.truth, marking.tolerance_m) if marking else (None, 0)
-    out = save_figure(map_figure(topomap, corridors, truth, tolerance_m=tolerance), plots / "map")
+    out = save_figure(map_figure(topomap, corridors, truth, tolerance_m=tolerance, issues=_rows(run_dir, "map_issues")), plots / "map")
     out += save_figure(lengths_figure(_rows(run_dir, "corridor_lengths"), groups), plots / "lengths")
     rounds = _rows(run_dir, "rounds")
     if rounds:
@@ -169,6 +169,7 @@ def write_report(run_dir: Path, marking: Marking | None = None) -> Path:
             parts.append(f"<h2>{heading}</h2>" + text[text.index("<svg"):])
     usage = [{**u, "log": names.get(u["log_id"], u["log_id"])} for u in _rows(run_dir, "usage")]
     for name, columns, rows in (
+        ("map_issues", ["rank", "kind", "place", "heading", "evidence_bits", "detail", "suggestion"], None),
         ("corridors", ["corridor", "grp", "learned_length_m", "probability", "length_m", "length_lo_m", "length_hi_m", "min_m", "max_m", "open_ended", "sketch_m"], None),
         ("metrics", ["corridor_mistakes", "corridors", "group_mistakes", "groups", "tolerance_m", "max_error_m", "truth_path"], None),
         ("usage", ["log", "steps", "usable_steps", "unexplained_steps", "used_steps", "pieces", "used_fraction"], usage),

@@ -12,6 +12,7 @@ from typing import Any
 
 import pyarrow as pa
 
+from pipeline.check import CheckSettings, check_map, map_issues_table
 from pipeline.fleet.learner import NightResult
 from pipeline.fleet.state import write_state
 from pipeline.learn.grow_bw import LearnSettings
@@ -83,9 +84,11 @@ def version_tables(
 
 def write_version(
     target: Path, site: str, version: int, night: str, result: NightResult,
-    health: Sequence[Mapping[str, Any]], settings: LearnSettings,
+    health: Sequence[Mapping[str, Any]], settings: LearnSettings, traces: Sequence[Trace] = (),
 ) -> Path:
-    """The version's directory, built beside `target` and renamed into place."""
+    """The version's directory, built beside `target` and renamed into place; with the
+    night's `traces`, the map check of the version too (a fleet whose building changed
+    should notice), given at most the night's learning time."""
     scratch = temporary_dir_beside(target)
     try:
         built = scratch / target.name
@@ -95,6 +98,9 @@ def write_version(
         for name, table in version_tables(site, version, night, result, site_model, health, settings).items():
             write_table(table, built / f"{name}.parquet")
         write_model_json(built / "model.json", result.pomdp, site_model)
+        if traces:
+            check = check_map(result.pomdp, site_model, traces, settings, CheckSettings(budget_seconds=result.seconds))
+            write_table(map_issues_table(check, f"{site}/v{version}"), built / "map_issues.parquet")
         write_stamp(built, f"{site}/v{version}")  # a version is a run: complete once renamed in place
         atomic_replace(built, target, scratch)
     finally:

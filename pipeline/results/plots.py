@@ -29,7 +29,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from pipeline.tables import atomic_write_bytes
-from pipeline.model.topomap import TopoMap
+from pipeline.model.topomap import Heading, TopoMap
 
 if TYPE_CHECKING:
     from matplotlib.backend_bases import RendererBase
@@ -129,9 +129,11 @@ def map_figure(
     truth: Mapping[str, int] | None = None,
     title: str | None = None,
     tolerance_m: int = 0,
+    issues: Sequence[Mapping] = (),
 ) -> Figure:
     """The map to the learned scale. `corridors`: rows of the `corridors` table; a corridor
-    is marked a mistake when it is off its `truth` by more than `tolerance_m`."""
+    is marked a mistake when it is off its `truth` by more than `tolerance_m`; `issues`:
+    rows of `map_issues`, marked where they are (a ring at a node, or a corridor's middle)."""
     rows = {r["corridor"]: r for r in corridors}
     learned = {name: float(rows[name]["learned_length_m"]) for name in topomap.corridors}
     xy = learned_layout(topomap, learned)
@@ -172,6 +174,22 @@ def map_figure(
             ux, uy = side.unit
             door = ax.plot([x, x + ux * 0.03 * span], [y, y + uy * 0.03 * span], color="steelblue", lw=2)[0]
             door.set_gid(f"door:{name}:{side.name}")
+    for issue in issues:
+        place, toward = issue["place"], issue.get("heading")
+        if place in topomap.nodes:
+            x, y = xy[place]
+            if toward:
+                dx, dy = Heading[toward].unit
+                x, y = x + dx * 0.04 * span, y + dy * 0.04 * span
+        elif place in topomap.corridors:
+            c = topomap.corridors[place]
+            x, y = (np.asarray(xy[c.start]) + np.asarray(xy[c.end])) / 2
+        else:
+            continue
+        ring = ax.plot([x], [y], "o", mfc="none", mec="darkorange", ms=16, mew=2.5)[0]
+        ring.set_gid(f"issue:{issue['rank']}:{issue['kind']}:{place}")
+        ax.text(x, y - 0.035 * span, f"{issue['rank']}: {issue['kind']}", fontsize=7, ha="center",
+                color="darkorange")
     key = fig.colorbar(
         ScalarMappable(norm=Normalize(0, 1), cmap=CERTAINTY), ax=ax,
         fraction=0.035, pad=0.02,
@@ -182,7 +200,9 @@ def map_figure(
     ax.set_xlabel("x (m, east)")
     ax.set_ylabel("y (m, north)")
     marked = "" if truth is None else f"; x: off the truth by more than {tolerance_m} m"
-    ax.set_title(title or f"{topomap.name}: learned lengths (colour: probability{marked})")
+    mismatch = [i for i in issues if i["kind"] == "map_mismatch"]
+    ax.set_title(title or f"{topomap.name}: learned lengths (colour: probability{marked})"
+                 + ("\nmap check: this map does not fit the logs (map_mismatch)" if mismatch else ""))
     ax.margins(0.08)
     fig.tight_layout()
     renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]  # the Agg canvas has one

@@ -1,0 +1,36 @@
+"""The map linter (`growbw check`): where a topological map disagrees with the logs a run
+learned from, ranked by evidence in bits, with the edit that would fix each finding."""
+
+from pipeline.check.edits import MapEdit, edited_map, write_fixed_map
+from pipeline.check.findings import (
+    KINDS,
+    CheckResult,
+    Finding,
+    format_findings,
+    map_issues_table,
+    one_line,
+)
+from pipeline.check.linter import (
+    MISMATCH_RATE,
+    THRESHOLD_BITS,
+    CheckSettings,
+    check_map,
+    with_threshold,
+)
+
+__all__ = [
+    "KINDS",
+    "MISMATCH_RATE",
+    "THRESHOLD_BITS",
+    "CheckResult",
+    "CheckSettings",
+    "Finding",
+    "MapEdit",
+    "check_map",
+    "edited_map",
+    "format_findings",
+    "map_issues_table",
+    "one_line",
+    "with_threshold",
+    "write_fixed_map",
+]
