@@ -59,7 +59,7 @@ matrix: $(STAMP)
 	$(BIN)/python -m stages.experiments.matrix $(ARGS)
 
 check-matrix: $(STAMP)
-	$(BIN)/python -m stages.check_matrix $(ARGS)
+	$(BIN)/python -m stages.experiments.check_matrix $(ARGS)
 
 nightly: $(STAMP)
 	@test -n "$(FLEET)" || { echo "make nightly needs FLEET=dir (and SITE=name)"; exit 2; }

@@ -1,7 +1,7 @@
 """`make check-matrix`: the example maps broken on purpose, one error at a time, learned and
 checked: does `growbw check` find the broken place, and say what is wrong?
 
-    python -m stages.check_matrix [--buildings ...] [--kinds ...] [--seeds 2] [--sensors laser sonar]
+    python -m stages.experiments.check_matrix [--buildings ...] [--kinds ...] [--seeds 2] [--sensors laser sonar]
         [--coverage 1 2] [--jobs 2] [--fix] [--mismatch] [--json FILE]
 
 Each run simulates a log in the true building (`growbw simulate`'s stage), breaks the map
