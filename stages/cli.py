@@ -436,7 +436,7 @@ def check(
     catalog: CatalogOption = DEFAULT_CATALOG,
 ) -> None:
     """Where the map disagrees with the logs RUN learned from: ranked findings with the edit
-    that would fix each, written to RUN/map_issues.parquet. Exit 1 with findings, 0 when
+    that would fix each, written to RUN/map_issues.parquet; exit 1 with findings, 0 when
     the map fits, 2 on bad input."""
     from pipeline.check import CheckSettings, THRESHOLD_BITS, format_findings
     from stages.check import check_run
