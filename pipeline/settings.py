@@ -61,6 +61,12 @@ class LearnSettings:
     early_growth: bool = True
     prune_mass: float = 1e-3
     """GROW-BW raises lmin above lengths whose total probability is below this (0: never)."""
+    starts: int = 4
+    """GROW-BW runs from the default start and `starts - 1` hypotheses from the data; the
+    best by log-likelihood is kept (`pipeline.learn.restarts`). 1: the default start only."""
+    bridge_steps: int = 4
+    """Off-map stretches of a log up to this many steps are bridged (reports blanked,
+    actions kept) instead of cutting it (`pipeline.learn.evidence`); 0: always cut."""
     corridor_model: str = "parallel"
     """How corridors are compiled: `parallel` (a chain per length, the paper's) or `linear`
     (one chain of lmax - 1 cells: fewer states, less accurate; see `pipeline.model.pomdp`)."""

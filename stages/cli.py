@@ -133,10 +133,15 @@ def learn(
     force: Annotated[bool, typer.Option(help="learn again even if the output is up to date")] = False,
     no_xy: Annotated[bool, typer.Option("--no-xy", help="ignore the map's sketch coordinates as a length guess")] = False,
     corridor_model: Annotated[str, typer.Option("--corridor-model", help="parallel (a chain per length, the paper's) or linear (states linear in the length, less exact)")] = "parallel",
+    starts: Annotated[int, typer.Option("--starts", min=1, help="GROW-BW runs: the default start and hypotheses from the log's straight runs; the most likely is kept")] = 4,
+    bridge_steps: Annotated[int, typer.Option("--bridge-steps", min=0, help="off-map stretches up to this many steps are bridged, not cut (0: always cut)")] = 4,
+    fix_lengths: Annotated[Path | None, typer.Option("--fix-lengths", exists=True, dir_okay=False, help="CSV corridor,length_m: fix the lengths, learn only the sensor and actuator models (compare log-likelihoods)")] = None,
     topic: TopicOption = None,
     catalog: CatalogOption = DEFAULT_CATALOG,
 ) -> None:
     """Learn the map's lengths and the robot's models from logs or reports; write the tables into OUT."""
+    from pipeline.model.topomap import load_map
+    from pipeline.model.truth import load_truth
     from stages.learn import learn_inputs
 
     if algorithm not in ("grow-bw", "bw"):
@@ -162,9 +167,13 @@ def learn(
         workers=workers,
         use_xy=not no_xy,
         corridor_model=corridor_model,
+        starts=starts,
+        bridge_steps=bridge_steps,
     )
+    fixed = None if fix_lengths is None else load_truth(fix_lengths, load_map(map_path))
     outcome = learn_inputs(
-        inputs, map_path, out, settings, progress=Progress(), force=force, topics=parse_topics(topic)
+        inputs, map_path, out, settings, progress=Progress(), force=force, topics=parse_topics(topic),
+        fixed_lengths=fixed,
     )
     for warning in outcome.warnings:
         typer.echo(warning, err=True)

@@ -13,7 +13,10 @@ from pathlib import Path
 import pyarrow as pa
 
 from pipeline.errors import ReportsError
+from pipeline.learn.evidence import bridged_pieces
+from pipeline.learn.fixed_lengths import fix_lengths
 from pipeline.learn.grow_bw import LearnResult, LearnSettings, learn
+from pipeline.learn.restarts import learn_robust
 from pipeline.hashing import digest_strings, file_digest
 from pipeline.learn.inference import model_arrays, unexplained_steps
 from pipeline.learn.posteriors import posteriors_table
@@ -77,7 +80,8 @@ class LearnOutcome:
         lines.append(
             f"{r.settings.algorithm}: {r.pomdp.n_states} states, {r.pomdp.n_transitions} transitions, "
             f"{len(r.rounds)} Baum-Welch call(s), {r.iterations} EM iterations, "
-            f"{r.steps} steps in {r.traces} trace(s), {r.seconds:.1f} s -> {self.out_dir}"
+            f"{r.steps} steps in {r.traces} trace(s), log-likelihood {r.log_likelihood:.2f}, "
+            f"{r.seconds:.1f} s -> {self.out_dir}"
         )
         return "\n".join(lines)
 
@@ -105,22 +109,29 @@ def learn_reports(
     settings: LearnSettings,
     progress: Callable[[str], None] | None = None,
     force: bool = False,
+    fixed_lengths: Mapping[str, int] | None = None,
 ) -> LearnOutcome:
     """Learn from reports tables and write the tables into `out_dir`.
 
-    Each log's stretches that the discretiser flagged unusable are left out, so a log
-    becomes one trace per usable stretch; `usage` says how much of each log was used.
+    Each log's stretches that the discretiser flagged unusable carry no evidence; a short
+    one is bridged, a long one cuts the log into traces (`pipeline.learn.evidence`);
+    `usage` says how much of each log was used. With `fixed_lengths` (corridor -> metres)
+    the lengths are not learned but fixed, and only the sensor and actuator models are.
     """
     topomap = load_map(map_path)
-    run_id = run_id_for(map_path, [file_digest(p) for p in report_paths], settings)
+    extra = [] if fixed_lengths is None else [f"fixed {sorted(fixed_lengths.items())}"]
+    run_id = run_id_for(map_path, [file_digest(p) for p in report_paths] + extra, settings)
     if not force and _up_to_date(out_dir, run_id):
         return LearnOutcome(run_id, out_dir, None)
     logs = [t for path in report_paths for t in read_reports(path)]
-    pieces = {log.name: log.usable_pieces() for log in logs}
+    pieces = {log.name: bridged_pieces(log, settings.bridge_steps) for log in logs}
     traces = [piece for log in logs for piece in pieces[log.name]]
     if not traces:
         raise ReportsError(f"{report_paths[0]}: no usable steps to learn from")
-    result = learn(topomap, traces, settings, progress=progress)
+    if fixed_lengths is not None:
+        result = learn(fix_lengths(topomap, fixed_lengths), traces, settings, progress=progress)
+    else:
+        result = learn_robust(topomap, traces, settings, progress=progress).result
     info = RunInfo(run_id=run_id, seed=settings.seed, peak_rss_mb=peak_rss_mb())
     out_dir.mkdir(parents=True, exist_ok=True)
     # from here until the new stamp the directory holds no complete run; the old run's
@@ -152,7 +163,8 @@ def usage_table(
     rows: dict[str, list] = {n: [] for n in table_schema("usage").names}
     arrays = model_arrays(result.pomdp, result.params)
     for log in logs:
-        usable = sum(len(p) for p in pieces[log.name])
+        # bridged stretches are in the pieces but carry no evidence: not usable
+        usable = min(int(log.usable.sum()), sum(len(p) for p in pieces[log.name]))
         unexplained, parts = 0, 0
         for piece in pieces[log.name]:
             dropped, n = unexplained_steps(arrays, piece)
@@ -175,6 +187,7 @@ def learn_inputs(
     progress: Callable[[str], None] | None = None,
     force: bool = False,
     topics: TopicOverride | None = None,
+    fixed_lengths: Mapping[str, int] | None = None,
 ) -> LearnOutcome:
     """Learn from any mix of logs and reports tables: logs are ingested into
     `out_dir/logs/` and discretised first, each stage skipped when its input is unchanged."""
@@ -187,5 +200,7 @@ def learn_inputs(
         ingested = ingest_log(path, out_dir / "logs", topics, progress)
         warnings += [f"{path}: warning: {w}" for w in ingested.warnings]
         reports.append(discretise_if_needed(ingested.directory, ingested.log_id, progress))
-    outcome = learn_reports(reports, map_path, out_dir, settings, progress=progress, force=force)
+    outcome = learn_reports(
+        reports, map_path, out_dir, settings, progress=progress, force=force, fixed_lengths=fixed_lengths
+    )
     return replace(outcome, warnings=tuple(warnings))

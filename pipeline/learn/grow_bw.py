@@ -136,13 +136,16 @@ def length_guess(group: LengthGroup, settings: LearnSettings) -> tuple[float, fl
     return None
 
 
-def initial_bounds(topomap: TopoMap, settings: LearnSettings) -> dict[str, LengthBounds]:
-    """GROW-BW's start: lmax = lmin + X + 1, stretched to cover a guessed length."""
+def initial_bounds(
+    topomap: TopoMap, settings: LearnSettings, start: Mapping[str, float] | None = None
+) -> dict[str, LengthBounds]:
+    """GROW-BW's start: lmax = lmin + X + 1, stretched to cover a guessed length (a
+    starting hypothesis in `start`, group -> metres, else the map's)."""
     out = {}
     for g in topomap.groups:
         lmin, cap = _lmin(g, settings), _cap(g, settings)
         lmax = lmin + settings.grow.x + 1
-        guess = length_guess(g, settings)
+        guess = _start_guess(g, settings, start)
         if guess is not None:
             lmax = max(lmax, int(math.ceil(guess[0])) + 2)
         out[g.name] = _bounds(lmin, min(lmax, cap), g)
@@ -259,20 +262,37 @@ def out_of_rounds(round_no: int, grown: Sequence[str], settings: LearnSettings) 
     return True
 
 
-def _base_lengths(group: LengthGroup, bounds: LengthBounds, settings: LearnSettings) -> np.ndarray:
-    guess = length_guess(group, settings)
+def _start_guess(
+    group: LengthGroup, settings: LearnSettings, start: Mapping[str, float] | None
+) -> tuple[float, float] | None:
+    """Where a run starts a group: its starting hypothesis (spread 10 %), else the map's guess."""
+    if start is not None and group.name in start:
+        return float(start[group.name]), 0.1
+    return length_guess(group, settings)
+
+
+def _base_lengths(
+    group: LengthGroup,
+    bounds: LengthBounds,
+    settings: LearnSettings,
+    start: Mapping[str, float] | None = None,
+) -> np.ndarray:
+    guess = _start_guess(group, settings, start)
     if guess is not None:
         return sketch_lengths(bounds, *guess)
     return uniform_lengths(bounds)
 
 
 def initial_params(
-    topomap: TopoMap, bounds: Mapping[str, LengthBounds], settings: LearnSettings | None = None
+    topomap: TopoMap,
+    bounds: Mapping[str, LengthBounds],
+    settings: LearnSettings | None = None,
+    start: Mapping[str, float] | None = None,
 ) -> ModelParams:
-    """Factory sensor and actuator models; uniform (or guessed) lengths."""
+    """Factory sensor and actuator models; uniform (or guessed, or hypothesised) lengths."""
     settings = settings or LearnSettings()
     return ModelParams(
-        lengths={g.name: _base_lengths(g, bounds[g.name], settings) for g in topomap.groups},
+        lengths={g.name: _base_lengths(g, bounds[g.name], settings, start) for g in topomap.groups},
         sensor=factory_sensor_model(),
         actuator=factory_actuator_model(),
     )
@@ -312,16 +332,20 @@ def learn(
     traces: Sequence[Trace],
     settings: LearnSettings | None = None,
     progress: ProgressFn | None = None,
+    start: Mapping[str, float] | None = None,
 ) -> LearnResult:
-    """Learn distance, sensor and actuator models from traces, by GROW-BW or plain BW."""
+    """Learn distance, sensor and actuator models from traces, by GROW-BW or plain BW.
+
+    `start` (group -> metres) starts the search from a hypothesis instead of the map's
+    guesses; it shapes the first bounds and lengths only, never the priors."""
     settings = settings or LearnSettings()
     if settings.algorithm not in ("grow-bw", "bw"):
         msg = f"unknown algorithm {settings.algorithm!r} (use grow-bw or bw)"
         raise ValueError(msg)
     started = time.perf_counter()
     growing = settings.algorithm == "grow-bw"
-    bounds = initial_bounds(topomap, settings) if growing else fixed_bounds(topomap, settings)
-    params = initial_params(topomap, bounds, settings)
+    bounds = initial_bounds(topomap, settings, start) if growing else fixed_bounds(topomap, settings)
+    params = initial_params(topomap, bounds, settings, start)
     rounds: list[RoundRecord] = []
     for round_no in range(1, settings.grow.max_rounds + 1):
         pomdp = compile_pomdp(topomap, bounds, q=settings.grow.q, corridor_model=settings.corridor_model)

@@ -1,0 +1,172 @@
+"""Out of local optima: GROW-BW from several starts, the best kept by the likelihood.
+
+One EM run keeps whatever basin it falls into; on a building whose corridors look alike
+(ACES: a square with a cross, every corridor 18-24 m) the basin of the default start can be
+a reading of the log rotated or shifted by a corridor. So the learner also starts from
+hypotheses proposed by the data itself, and keeps the run whose model explains all traces
+best (log-likelihood, not the prior: every start has the same data and model family).
+
+Hypotheses: a corridor is driven in one straight run between turns, so the runs of
+forward actions (metres by the calibrated odometry) are candidate lengths. Each start
+draws one candidate per length group (seeded: `LearnSettings.seed` makes it reproducible)
+and moves the draw to the nearest whole-metre lengths that close every loop of the map
+(`pipeline.model.geometry`): a hypothesis the map's geometry rules out is not worth a run.
+When the default run's lengths leave a loop open, the nearest closed lengths are the
+first hypothesis. A start shapes only where EM begins (`grow_bw.learn`'s `start`), never
+the priors, so the runs are compared on equal terms.
+
+Measured on ACES (topology only, short off-map stretches bridged): the default start ends
+9 of 12 corridors wrong at log-likelihood -879.3; 5 of 7 run-length hypotheses end within
+1 m of the truth at -867.6 to -869.4, the others wrong at -872.2 or worse.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.learn.grow_bw import LearnResult, learn
+from pipeline.model.geometry import LoopConstraints, loop_constraints
+from pipeline.model.params import Action
+from pipeline.model.topomap import TopoMap
+from pipeline.model.traces import Trace
+from pipeline.settings import LearnSettings
+
+__all__ = ["StartRecord", "RobustResult", "straight_runs_m", "mode_lengths", "propose_start", "learn_robust"]
+
+MIN_RUN_M = 3
+"""Runs shorter than this are shuffles at a junction, not corridors."""
+
+
+@dataclass(frozen=True)
+class StartRecord:
+    """One start of a robust run: where it began, where it ended, how well it explains."""
+
+    start: Mapping[str, float] | None
+    """Group -> metres it started from; None for the default start."""
+    lengths: Mapping[str, int]
+    """Group -> the most probable length it learned."""
+    log_likelihood: float
+    seconds: float
+
+
+@dataclass(frozen=True)
+class RobustResult:
+    """The best run and the record of every start (in the order they ran)."""
+
+    result: LearnResult
+    starts: tuple[StartRecord, ...]
+    chosen: int
+
+
+def straight_runs_m(traces: Sequence[Trace], min_m: int = MIN_RUN_M) -> np.ndarray:
+    """Lengths (metres, one forward action each) of the runs of forward actions between
+    turns, at least `min_m` long, shape (n,)."""
+    runs: list[int] = []
+    for trace in traces:
+        forward = np.concatenate([[0], (trace.actions == Action.FORWARD).astype(np.int8), [0]])
+        edges = np.flatnonzero(np.diff(forward))
+        runs += [int(b - a) for a, b in zip(edges[::2], edges[1::2]) if b - a >= min_m]
+    return np.asarray(runs, dtype=np.int64)
+
+
+def mode_lengths(result: LearnResult) -> dict[str, int]:
+    """Group -> its most probable length in a learned model."""
+    out = {}
+    for group, pmf in result.params.lengths.items():
+        lengths = result.pomdp.bounds[group].lengths
+        out[group] = int(lengths[int(np.argmax(pmf))])
+    return out
+
+
+def _group_range(topomap: TopoMap, settings: LearnSettings) -> dict[str, tuple[int, int]]:
+    out = {}
+    for g in topomap.groups:
+        lo = g.min_m if g.min_m is not None else settings.min_m
+        hi = g.max_m if g.max_m is not None else max(settings.cap_m, lo)
+        out[g.name] = (lo, max(lo, hi))
+    return out
+
+
+def _closed(
+    lengths: Mapping[str, float], constraints: LoopConstraints, ranges: Mapping[str, tuple[int, int]]
+) -> dict[str, float]:
+    """The nearest whole-metre lengths that close every loop (the lengths themselves when
+    the map has no loop or none closes within the ranges)."""
+    if not constraints.n_constraints:
+        return dict(lengths)
+    nearest = constraints.nearest(lengths, bounds=ranges)
+    return dict(lengths) if nearest is None else {g: float(v) for g, v in nearest.items()}
+
+
+def propose_start(
+    topomap: TopoMap,
+    runs_m: np.ndarray,
+    rng: np.random.Generator,
+    settings: LearnSettings,
+    constraints: LoopConstraints | None = None,
+) -> dict[str, float]:
+    """One hypothesis: per group a straight run's length within its range (uniform in the
+    range when no run fits), moved to the nearest lengths that close the map's loops."""
+    ranges = _group_range(topomap, settings)
+    start = {}
+    for g in topomap.groups:
+        lo, hi = ranges[g.name]
+        fits = runs_m[(runs_m >= lo) & (runs_m <= hi)]
+        start[g.name] = float(rng.choice(fits) if fits.size else rng.integers(lo, hi + 1))
+    constraints = constraints if constraints is not None else loop_constraints(topomap)
+    return _closed(start, constraints, ranges)
+
+
+ProgressFn = Callable[[str], None]
+
+
+def learn_robust(
+    topomap: TopoMap,
+    traces: Sequence[Trace],
+    settings: LearnSettings | None = None,
+    progress: ProgressFn | None = None,
+) -> RobustResult:
+    """GROW-BW from the default start and `settings.starts - 1` hypotheses; the run with
+    the highest log-likelihood of all traces wins (ties: the earlier)."""
+    settings = settings or LearnSettings()
+    began = time.perf_counter()
+    rng = np.random.default_rng(settings.seed)
+    constraints = loop_constraints(topomap)
+    ranges = _group_range(topomap, settings)
+    runs_m = straight_runs_m(traces)
+    results: list[LearnResult] = []
+    records: list[StartRecord] = []
+    tried: set[tuple[tuple[str, float], ...]] = set()
+
+    def run(start: Mapping[str, float] | None) -> None:
+        started = time.perf_counter()
+        result = learn(topomap, traces, settings, progress=progress, start=start)
+        results.append(result)
+        records.append(StartRecord(start, mode_lengths(result), result.log_likelihood, time.perf_counter() - started))
+        if progress is not None and settings.starts > 1:
+            where = "default start" if start is None else "start " + ", ".join(f"{g}={v:g}" for g, v in start.items())
+            progress(f"{where}: log-likelihood {result.log_likelihood:.2f}")
+
+    run(None)
+    tried.add(tuple(sorted((g, float(v)) for g, v in records[0].lengths.items())))
+    first = records[0].lengths
+    pending: list[dict[str, float]] = []
+    if constraints.n_constraints and not constraints.satisfied(first):
+        pending.append(_closed({g: float(v) for g, v in first.items()}, constraints, ranges))
+    attempts = 0
+    while len(results) < settings.starts and attempts < 20 * settings.starts:
+        attempts += 1
+        start = pending.pop(0) if pending else propose_start(topomap, runs_m, rng, settings, constraints)
+        key = tuple(sorted(start.items()))
+        if key in tried:
+            continue
+        tried.add(key)
+        run(start)
+    chosen = int(np.argmax([r.log_likelihood for r in results]))
+    best = dataclasses.replace(results[chosen], seconds=time.perf_counter() - began)
+    return RobustResult(best, tuple(records), chosen)
