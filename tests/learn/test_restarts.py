@@ -1,0 +1,61 @@
+"""Several starts, proposed from the data and closed by the map's loops; the best kept."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.learn.restarts import learn_robust, propose_start, straight_runs_m
+from pipeline.model.geometry import loop_constraints
+from pipeline.model.params import Action
+from pipeline.model.topomap import parse_map
+from pipeline.model.traces import Trace
+from pipeline.settings import LearnSettings
+from pipeline.sim.sampling import sample_traces
+from tests.helpers import two_corridor_map
+
+F, L = Action.FORWARD, Action.TURN_LEFT
+
+
+def _rectangle():
+    return parse_map({
+        "name": "rect",
+        "nodes": {"A": {}, "B": {}, "C": {}, "D": {"openings": ["N"]}},
+        "corridors": {
+            "s": {"from": "A", "to": "B", "heading": "E"},
+            "e": {"from": "B", "to": "C", "heading": "N"},
+            "n": {"from": "D", "to": "C", "heading": "E"},
+            "w": {"from": "A", "to": "D", "heading": "N"},
+        },
+    })
+
+
+def test_straight_runs_are_the_forward_stretches_between_turns():
+    actions = [F] * 5 + [L] + [F, F] + [L] + [F] * 3
+    trace = Trace("t", actions, np.full((len(actions), 3), -1))
+    assert straight_runs_m([trace]).tolist() == [5, 3]
+    assert straight_runs_m([trace], min_m=1).tolist() == [5, 2, 3]
+
+
+def test_hypotheses_close_the_loops_of_the_map():
+    topomap = _rectangle()
+    constraints = loop_constraints(topomap)
+    rng = np.random.default_rng(0)
+    runs = np.array([4, 5, 9, 12, 13])
+    for _ in range(10):
+        start = propose_start(topomap, runs, rng, LearnSettings(), constraints)
+        assert constraints.satisfied(start)
+        assert start["s"] == start["n"] and start["e"] == start["w"]
+
+
+def test_restarts_are_reproducible_with_the_seed_and_keep_the_most_likely():
+    topomap = two_corridor_map()
+    truth = {"c1": 7, "c2": 4}
+    traces = [s.trace for s in sample_traces(topomap, truth, np.random.default_rng(5), n_traces=2, coverage=2)]
+    settings = LearnSettings(use_xy=False, starts=3, seed=11)
+    first, again = learn_robust(topomap, traces, settings), learn_robust(topomap, traces, settings)
+    assert [r.start for r in first.starts] == [r.start for r in again.starts]
+    assert first.starts[0].start is None and len(first.starts) == 3
+    assert first.result.log_likelihood == max(r.log_likelihood for r in first.starts)
+    assert first.result.log_likelihood == again.result.log_likelihood
+    other = learn_robust(topomap, traces, LearnSettings(use_xy=False, starts=3, seed=12))
+    assert [r.start for r in other.starts[1:]] != [r.start for r in first.starts[1:]]
