@@ -3,8 +3,13 @@
 One EM run keeps whatever basin it falls into; on a building whose corridors look alike
 (ACES: a square with a cross, every corridor 18-24 m) the basin of the default start can be
 a reading of the log rotated or shifted by a corridor. So the learner also starts from
-hypotheses proposed by the data itself, and keeps the run whose model explains all traces
-best (log-likelihood, not the prior: every start has the same data and model family).
+hypotheses proposed by the data itself, and keeps the run whose answer explains all
+traces best: the log-likelihood of its most probable lengths, fixed, with the sensor and
+actuator models fitted to them (`fixed_lengths.score_lengths`, a small model: cheap). Not
+the runs' own likelihoods: a run that spreads a group over a long open-ended range can
+explain a log better than the true lengths without saying any length (on ACES one random
+start ends at -866.7 with lengths 16/20/21/38 m against -867.6 for 20/23/17/21 m; fixed,
+they score -900.7 and -881.2, the truth -882.6). The priors play no part in the choice.
 
 Hypotheses: a corridor is driven in one straight run between turns, so the runs of
 forward actions (metres by the calibrated odometry) are candidate lengths. Each start
@@ -29,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.learn.fixed_lengths import score_lengths
 from pipeline.learn.grow_bw import LearnResult, learn
 from pipeline.model.geometry import LoopConstraints, loop_constraints
 from pipeline.model.params import Action
@@ -51,6 +57,9 @@ class StartRecord:
     lengths: Mapping[str, int]
     """Group -> the most probable length it learned."""
     log_likelihood: float
+    """Of all traces under the run's learned model."""
+    fixed_log_likelihood: float
+    """Of all traces with the lengths fixed at `lengths` (what the choice compares)."""
     seconds: float
 
 
@@ -81,6 +90,10 @@ def mode_lengths(result: LearnResult) -> dict[str, int]:
         lengths = result.pomdp.bounds[group].lengths
         out[group] = int(lengths[int(np.argmax(pmf))])
     return out
+
+
+def _per_corridor(topomap: TopoMap, lengths: Mapping[str, int]) -> dict[str, int]:
+    return {c: lengths[g.name] for g in topomap.groups for c in g.corridors}
 
 
 def _group_range(topomap: TopoMap, settings: LearnSettings) -> dict[str, tuple[int, int]]:
@@ -131,8 +144,9 @@ def learn_robust(
     settings: LearnSettings | None = None,
     progress: ProgressFn | None = None,
 ) -> RobustResult:
-    """GROW-BW from the default start and `settings.starts - 1` hypotheses; the run with
-    the highest log-likelihood of all traces wins (ties: the earlier)."""
+    """GROW-BW from the default start and `settings.starts - 1` hypotheses; the run whose
+    most probable lengths, fixed, explain all traces best wins (ties: the earlier). One
+    start runs GROW-BW alone."""
     settings = settings or LearnSettings()
     began = time.perf_counter()
     rng = np.random.default_rng(settings.seed)
@@ -146,11 +160,17 @@ def learn_robust(
     def run(start: Mapping[str, float] | None) -> None:
         started = time.perf_counter()
         result = learn(topomap, traces, settings, progress=progress, start=start)
+        lengths = mode_lengths(result)
+        fixed = (
+            score_lengths(topomap, traces, _per_corridor(topomap, lengths), settings).log_likelihood
+            if settings.starts > 1
+            else result.log_likelihood
+        )
         results.append(result)
-        records.append(StartRecord(start, mode_lengths(result), result.log_likelihood, time.perf_counter() - started))
+        records.append(StartRecord(start, lengths, result.log_likelihood, fixed, time.perf_counter() - started))
         if progress is not None and settings.starts > 1:
             where = "default start" if start is None else "start " + ", ".join(f"{g}={v:g}" for g, v in start.items())
-            progress(f"{where}: log-likelihood {result.log_likelihood:.2f}")
+            progress(f"{where}: log-likelihood {result.log_likelihood:.2f}, its lengths fixed {fixed:.2f}")
 
     run(None)
     tried.add(tuple(sorted((g, float(v)) for g, v in records[0].lengths.items())))
@@ -167,6 +187,6 @@ def learn_robust(
             continue
         tried.add(key)
         run(start)
-    chosen = int(np.argmax([r.log_likelihood for r in results]))
+    chosen = int(np.argmax([r.fixed_log_likelihood for r in records]))
     best = dataclasses.replace(results[chosen], seconds=time.perf_counter() - began)
     return RobustResult(best, tuple(records), chosen)

@@ -55,7 +55,8 @@ def test_restarts_are_reproducible_with_the_seed_and_keep_the_most_likely():
     first, again = learn_robust(topomap, traces, settings), learn_robust(topomap, traces, settings)
     assert [r.start for r in first.starts] == [r.start for r in again.starts]
     assert first.starts[0].start is None and len(first.starts) == 3
-    assert first.result.log_likelihood == max(r.log_likelihood for r in first.starts)
+    best = max(first.starts, key=lambda r: r.fixed_log_likelihood)
+    assert first.result.log_likelihood == best.log_likelihood
     assert first.result.log_likelihood == again.result.log_likelihood
     other = learn_robust(topomap, traces, LearnSettings(use_xy=False, starts=3, seed=12))
     assert [r.start for r in other.starts[1:]] != [r.start for r in first.starts[1:]]
