@@ -9,7 +9,11 @@ actuator models fitted to them (`fixed_lengths.score_lengths`, a small model: ch
 the runs' own likelihoods: a run that spreads a group over a long open-ended range can
 explain a log better than the true lengths without saying any length (on ACES one random
 start ends at -866.7 with lengths 16/20/21/38 m against -867.6 for 20/23/17/21 m; fixed,
-they score -900.7 and -881.2, the truth -882.6). The priors play no part in the choice.
+they score -900.7 and -881.2, the truth -882.6). The choice adds two priors on the
+answer, each at its stated spread, so that neither overrides what the data pins down: a
+sketched length is a normal guess (20 % of it for `sketch_m`, 25 % for `xy`, at least
+1 m), and every loop of the map closes to within `LOOP_SIGMA_M` (whole-metre lengths
+cannot close a loop of half-metre corridors exactly).
 
 Hypotheses: a corridor is driven in one straight run between turns, so the runs of
 forward actions (metres by the calibrated odometry) are candidate lengths. Each start
@@ -35,17 +39,28 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.learn.fixed_lengths import score_lengths
-from pipeline.learn.grow_bw import LearnResult, learn
+from pipeline.learn.grow_bw import LearnResult, learn, length_guess
 from pipeline.model.geometry import LoopConstraints, loop_constraints
 from pipeline.model.params import Action
 from pipeline.model.topomap import TopoMap
 from pipeline.model.traces import Trace
 from pipeline.settings import LearnSettings
 
-__all__ = ["StartRecord", "RobustResult", "straight_runs_m", "mode_lengths", "propose_start", "learn_robust"]
+__all__ = [
+    "StartRecord",
+    "RobustResult",
+    "straight_runs_m",
+    "mode_lengths",
+    "answer_log_prior",
+    "propose_start",
+    "learn_robust",
+]
 
 MIN_RUN_M = 3
 """Runs shorter than this are shuffles at a junction, not corridors."""
+
+LOOP_SIGMA_M = 1.0
+"""Spread of a loop's closure error (metres) in the prior that the choice of start adds."""
 
 
 @dataclass(frozen=True)
@@ -59,8 +74,14 @@ class StartRecord:
     log_likelihood: float
     """Of all traces under the run's learned model."""
     fixed_log_likelihood: float
-    """Of all traces with the lengths fixed at `lengths` (what the choice compares)."""
+    """Of all traces with the lengths fixed at `lengths`."""
+    log_prior: float
+    """Of `lengths` under the sketch and the loops; the choice compares the sum."""
     seconds: float
+
+    @property
+    def score(self) -> float:
+        return self.fixed_log_likelihood + self.log_prior
 
 
 @dataclass(frozen=True)
@@ -90,6 +111,23 @@ def mode_lengths(result: LearnResult) -> dict[str, int]:
         lengths = result.pomdp.bounds[group].lengths
         out[group] = int(lengths[int(np.argmax(pmf))])
     return out
+
+
+def answer_log_prior(
+    topomap: TopoMap, lengths: Mapping[str, int], settings: LearnSettings, constraints: LoopConstraints
+) -> float:
+    """log prior of an answer (group -> metres), constants dropped: the map's sketched
+    lengths as normal guesses at their spread, and every loop closed within LOOP_SIGMA_M."""
+    total = 0.0
+    for g in topomap.groups:
+        guess = length_guess(g, settings)
+        if guess is not None:
+            sigma = max(1.0, guess[1] * guess[0])
+            total -= 0.5 * ((lengths[g.name] - guess[0]) / sigma) ** 2
+    if constraints.n_constraints:
+        residual = constraints.residuals(lengths)
+        total -= 0.5 * float(np.sum((residual / LOOP_SIGMA_M) ** 2))
+    return total
 
 
 def _per_corridor(topomap: TopoMap, lengths: Mapping[str, int]) -> dict[str, int]:
@@ -145,8 +183,8 @@ def learn_robust(
     progress: ProgressFn | None = None,
 ) -> RobustResult:
     """GROW-BW from the default start and `settings.starts - 1` hypotheses; the run whose
-    most probable lengths, fixed, explain all traces best wins (ties: the earlier). One
-    start runs GROW-BW alone."""
+    most probable lengths, fixed, explain all traces best, their prior added, wins (ties:
+    the earlier). One start runs GROW-BW alone."""
     settings = settings or LearnSettings()
     began = time.perf_counter()
     rng = np.random.default_rng(settings.seed)
@@ -166,8 +204,9 @@ def learn_robust(
             if settings.starts > 1
             else result.log_likelihood
         )
+        prior = answer_log_prior(topomap, lengths, settings, constraints)
         results.append(result)
-        records.append(StartRecord(start, lengths, result.log_likelihood, fixed, time.perf_counter() - started))
+        records.append(StartRecord(start, lengths, result.log_likelihood, fixed, prior, time.perf_counter() - started))
         if progress is not None and settings.starts > 1:
             where = "default start" if start is None else "start " + ", ".join(f"{g}={v:g}" for g, v in start.items())
             progress(f"{where}: log-likelihood {result.log_likelihood:.2f}, its lengths fixed {fixed:.2f}")
@@ -187,6 +226,6 @@ def learn_robust(
             continue
         tried.add(key)
         run(start)
-    chosen = int(np.argmax([r.fixed_log_likelihood for r in records]))
+    chosen = int(np.argmax([r.score for r in records]))
     best = dataclasses.replace(results[chosen], seconds=time.perf_counter() - began)
     return RobustResult(best, tuple(records), chosen)

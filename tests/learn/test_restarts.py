@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.learn.restarts import learn_robust, propose_start, straight_runs_m
+from pipeline.learn.restarts import answer_log_prior, learn_robust, propose_start, straight_runs_m
 from pipeline.model.geometry import loop_constraints
 from pipeline.model.params import Action
 from pipeline.model.topomap import parse_map
@@ -47,6 +47,19 @@ def test_hypotheses_close_the_loops_of_the_map():
         assert start["s"] == start["n"] and start["e"] == start["w"]
 
 
+def test_the_prior_of_an_answer_penalises_open_loops_and_far_sketches():
+    topomap = _rectangle()
+    constraints = loop_constraints(topomap)
+    closed = {"s": 10, "e": 6, "n": 10, "w": 6}
+    assert answer_log_prior(topomap, closed, LearnSettings(use_xy=False), constraints) == 0.0
+    open_by_2 = {**closed, "n": 12}
+    assert answer_log_prior(topomap, open_by_2, LearnSettings(use_xy=False), constraints) == -2.0
+    sketched = two_corridor_map(sketch_m=10)  # spread 20 %: sigma 2 m
+    none = loop_constraints(sketched)
+    assert answer_log_prior(sketched, {"c1": 10, "c2": 3}, LearnSettings(), none) == 0.0
+    assert answer_log_prior(sketched, {"c1": 14, "c2": 3}, LearnSettings(), none) == -2.0
+
+
 def test_restarts_are_reproducible_with_the_seed_and_keep_the_most_likely():
     topomap = two_corridor_map()
     truth = {"c1": 7, "c2": 4}
@@ -55,7 +68,7 @@ def test_restarts_are_reproducible_with_the_seed_and_keep_the_most_likely():
     first, again = learn_robust(topomap, traces, settings), learn_robust(topomap, traces, settings)
     assert [r.start for r in first.starts] == [r.start for r in again.starts]
     assert first.starts[0].start is None and len(first.starts) == 3
-    best = max(first.starts, key=lambda r: r.fixed_log_likelihood)
+    best = max(first.starts, key=lambda r: r.score)
     assert first.result.log_likelihood == best.log_likelihood
     assert first.result.log_likelihood == again.result.log_likelihood
     other = learn_robust(topomap, traces, LearnSettings(use_xy=False, starts=3, seed=12))
