@@ -47,13 +47,13 @@ from pipeline.model.traces import Trace
 from pipeline.settings import LearnSettings
 
 __all__ = [
-    "StartRecord",
     "RobustResult",
-    "straight_runs_m",
-    "mode_lengths",
+    "StartRecord",
     "answer_log_prior",
-    "propose_start",
     "learn_robust",
+    "mode_lengths",
+    "propose_start",
+    "straight_runs_m",
 ]
 
 MIN_RUN_M = 3

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.learn.restarts import answer_log_prior, learn_robust, propose_start, straight_runs_m
+from pipeline.learn.restarts import (
+    answer_log_prior,
+    learn_robust,
+    propose_start,
+    straight_runs_m,
+)
 from pipeline.model.geometry import loop_constraints
 from pipeline.model.params import Action
 from pipeline.model.topomap import parse_map
