@@ -139,6 +139,12 @@ class LearnSettings:
     early_growth: bool = True
     prune_mass: float = 1e-3
     """GROW-BW raises lmin above lengths whose total probability is below this (0: never)."""
+    starts: int = 4
+    """GROW-BW runs from the default start and `starts - 1` hypotheses from the data; the
+    best by log-likelihood is kept (`pipeline.learn.restarts`). 1: the default start only."""
+    bridge_steps: int = 4
+    """Off-map stretches of a log up to this many steps are bridged (reports blanked,
+    actions kept) instead of cutting it (`pipeline.learn.evidence`); 0: always cut."""
     corridor_model: CorridorModel = CorridorModel.PARALLEL
     """How corridors are compiled: `parallel` (a chain per length, the paper's) or `linear`
     (one chain of lmax - 1 cells: fewer states, less accurate; see `pipeline.model.pomdp`)."""
@@ -158,6 +164,8 @@ class LearnSettings:
         _check(self.seed >= 0, f"--seed: {self.seed} is negative")
         _check(self.memory_mb is None or self.memory_mb >= 1, f"--memory-mb: {self.memory_mb} is below 1")
         _check(self.workers is None or self.workers >= 1, f"--workers: {self.workers} is below 1")
+        _check(self.starts >= 1, f"--starts: {self.starts} is below 1")
+        _check(self.bridge_steps >= 0, f"--bridge-steps: {self.bridge_steps} is negative")
         for name in ("length_prior", "sensor_prior", "actuator_prior", "prune_mass"):
             _check(getattr(self, name) >= 0.0, f"{name}: {getattr(self, name)} is negative")
 

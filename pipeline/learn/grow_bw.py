@@ -294,15 +294,19 @@ def learn(
     traces: Sequence[Trace],
     settings: LearnSettings | None = None,
     progress: ProgressFn | None = None,
+    start: Mapping[str, float] | None = None,
 ) -> LearnResult:
-    """Learn distance, sensor and actuator models from traces, by GROW-BW or plain BW."""
+    """Learn distance, sensor and actuator models from traces, by GROW-BW or plain BW.
+
+    `start` (group -> metres) starts the search from a hypothesis instead of the map's
+    guesses; it shapes the first bounds and lengths only, never the priors."""
     settings = settings or LearnSettings()
     if settings.algorithm not in ("grow-bw", "bw"):
         msg = f"unknown algorithm {settings.algorithm!r} (use grow-bw or bw)"
         raise ValueError(msg)
     started = time.perf_counter()
     growing = settings.algorithm == "grow-bw"
-    bounds = initial_bounds(topomap, settings) if growing else fixed_bounds(topomap, settings)
+    bounds = initial_bounds(topomap, settings, start) if growing else fixed_bounds(topomap, settings)
 
     def problem_for(pomdp: Pomdp, plan: EStepPlan) -> BaumWelchProblem:
         return BaumWelchProblem(pomdp, traces, make_priors(topomap, pomdp.bounds, settings), plan=plan)
@@ -310,7 +314,7 @@ def learn(
     grown: Grown[ModelParams, SufficientStats] = grow_rounds(
         topomap,
         bounds,
-        initial_params(topomap, bounds, settings),
+        initial_params(topomap, bounds, settings, start),
         problem_for,
         settings,
         longest=max((len(t) for t in traces), default=0),

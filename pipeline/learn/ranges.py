@@ -69,13 +69,16 @@ def length_guess(group: LengthGroup, settings: LearnSettings) -> tuple[float, fl
     return None
 
 
-def initial_bounds(topomap: TopoMap, settings: LearnSettings) -> dict[str, LengthBounds]:
-    """GROW-BW's start: lmax = lmin + X + 1, stretched to cover a guessed length."""
+def initial_bounds(
+    topomap: TopoMap, settings: LearnSettings, start: Mapping[str, float] | None = None
+) -> dict[str, LengthBounds]:
+    """GROW-BW's start: lmax = lmin + X + 1, stretched to cover a guessed length (a
+    starting hypothesis in `start`, group -> metres, else the map's)."""
     out = {}
     for g in topomap.groups:
         lmin, cap = _lmin(g, settings), _cap(g, settings)
         lmax = lmin + settings.grow.x + 1
-        guess = length_guess(g, settings)
+        guess = _start_guess(g, settings, start)
         if guess is not None:
             lmax = max(lmax, int(math.ceil(guess[0])) + 2)
         out[g.name] = _bounds(lmin, min(lmax, cap), g)
@@ -179,20 +182,37 @@ def regrid_counts(counts: np.ndarray, old: LengthBounds, new: LengthBounds) -> n
     return total * regrid_lengths(np.asarray(counts) / total, old, new, smooth=0.0)
 
 
-def _base_lengths(group: LengthGroup, bounds: LengthBounds, settings: LearnSettings) -> np.ndarray:
-    guess = length_guess(group, settings)
+def _start_guess(
+    group: LengthGroup, settings: LearnSettings, start: Mapping[str, float] | None
+) -> tuple[float, float] | None:
+    """Where a run starts a group: its starting hypothesis (spread 10 %), else the map's guess."""
+    if start is not None and group.name in start:
+        return float(start[group.name]), 0.1
+    return length_guess(group, settings)
+
+
+def _base_lengths(
+    group: LengthGroup,
+    bounds: LengthBounds,
+    settings: LearnSettings,
+    start: Mapping[str, float] | None = None,
+) -> np.ndarray:
+    guess = _start_guess(group, settings, start)
     if guess is not None:
         return sketch_lengths(bounds, *guess)
     return uniform_lengths(bounds)
 
 
 def initial_params(
-    topomap: TopoMap, bounds: Mapping[str, LengthBounds], settings: LearnSettings | None = None
+    topomap: TopoMap,
+    bounds: Mapping[str, LengthBounds],
+    settings: LearnSettings | None = None,
+    start: Mapping[str, float] | None = None,
 ) -> ModelParams:
-    """Factory sensor and actuator models; uniform (or guessed) lengths."""
+    """Factory sensor and actuator models; uniform (or guessed, or hypothesised) lengths."""
     settings = settings or LearnSettings()
     return ModelParams(
-        lengths={g.name: _base_lengths(g, bounds[g.name], settings) for g in topomap.groups},
+        lengths={g.name: _base_lengths(g, bounds[g.name], settings, start) for g in topomap.groups},
         sensor=factory_sensor_model(),
         actuator=factory_actuator_model(),
     )
