@@ -34,9 +34,9 @@ from pipeline.model.truth import load_truth
 from pipeline.settings import LearnSettings
 from pipeline.tables import atomic_write_text, read_table
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 BROKEN_KINDS = ("missing_opening", "extra_opening", "unmapped_passage", "wrong_heading", "length_conflict")
-REAL_DATA = Path(os.environ.get("GROWBW_REAL_DATA", Path(__file__).resolve().parents[2] / "shared" / "data" / "real"))
+REAL_DATA = Path(os.environ.get("GROWBW_REAL_DATA", Path(__file__).resolve().parents[3] / "shared" / "data" / "real"))
 ACES = REAL_DATA / "aces" / "bag"
 
 app = typer.Typer(add_completion=False, pretty_exceptions_show_locals=False, rich_markup_mode=None)

@@ -31,7 +31,7 @@ from stages.evaluate import evaluate_run
 from stages.learn import learn_inputs
 from stages.simulate import simulate_log
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
 @dataclass(frozen=True)

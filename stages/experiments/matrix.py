@@ -38,7 +38,7 @@ from stages.evaluate import evaluate_run
 from stages.learn import learn_inputs
 from stages.simulate import simulate_log
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 SUFFIX = {"mcap": ".mcap", "ros1": ".bag", "ros2db3": "", "ros2": ""}
 COMPARED = ("corridors", "corridor_lengths", "sensor_model", "actuator_model")
 
