@@ -17,7 +17,9 @@ def test_fast_hostile_cases_are_refused_in_one_line_in_time(tmp_path: Path, name
     outcome = run_case(case, tmp_path, timeout_s=60)
     assert outcome.status == 2, outcome
     assert outcome.ok, outcome
-    assert outcome.peak_mb < 1024 and outcome.seconds < 60
+    # within the default budget: a child's peak counts the test process it was forked from
+    # (Linux keeps the pre-exec high-water mark), which grows as the suite runs
+    assert outcome.peak_mb < 2048 and outcome.seconds < 60
     assert str(tmp_path) in outcome.last_line or name == "memory-1"  # names the file
 
 
