@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.errors import UnexplainedStep
-from pipeline.learn.inference import Posterior, smooth
+from pipeline.learn.inference import Posterior, resume_after, smooth
 from pipeline.model.params import Action, ModelParams, Report
 from pipeline.model.pomdp import Pomdp
 from pipeline.model.traces import NO_READING, Trace
@@ -78,7 +78,7 @@ def _segments(pomdp: Pomdp, params: ModelParams, trace: Trace) -> Iterator[tuple
                 yield start, smooth(pomdp, params, trace.window(start, start + err.step)), True
             else:
                 yield start, None, True
-            start += err.step + 1
+            start = resume_after(start + err.step, pomdp.n_states).step  # the one rule; smooth starts unsure
 
 
 def collect_votes(pomdp: Pomdp, params: ModelParams, logs: Sequence[Trace]) -> Votes:
