@@ -1,4 +1,4 @@
-"""The layers of the layout (BRIEF and README) as import-linter checks them (`make lint`):
+"""The layers of the layout (README, How it works) as import-linter checks them (`make lint`):
 every part of `pipeline/` is in exactly one layer, so a new part cannot escape the check."""
 
 from __future__ import annotations
