@@ -21,8 +21,8 @@ The names below are imported on first use, so that `import pipeline.learn` stays
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from pipeline.lazy import lazy_exports
+
 
 __all__ = [
     "BaumWelchProblem",
@@ -64,12 +64,4 @@ _HOME = {
     "smooth": "inference",
 }
 
-
-def __getattr__(name: str) -> Any:
-    if name not in _HOME:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(f"{__name__}.{_HOME[name]}"), name)
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _HOME)

@@ -4,8 +4,8 @@ catalog and the command line's fast paths do not)."""
 
 from __future__ import annotations
 
-from importlib import import_module
-from typing import Any
+from pipeline.lazy import lazy_exports
+
 
 _ENTRY_POINTS = {
     "corridors_table": "learned", "corridor_lengths_table": "learned", "runs_table": "learned",
@@ -19,8 +19,4 @@ _ENTRY_POINTS = {
 
 __all__ = sorted(_ENTRY_POINTS)
 
-
-def __getattr__(name: str) -> Any:
-    if name not in _ENTRY_POINTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(import_module(f"{__name__}.{_ENTRY_POINTS[name]}"), name)
+__getattr__, __dir__ = lazy_exports(__name__, _ENTRY_POINTS)
