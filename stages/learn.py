@@ -17,7 +17,8 @@ from pipeline.errors import MapError, ReportsError
 from pipeline.learn.estep import DEFAULT_MEMORY_MB, plan_e_step
 from pipeline.learn.evidence import bridged_pieces
 from pipeline.learn.fixed_lengths import fix_lengths
-from pipeline.learn.grow_bw import LearnResult, LearnSettings, fixed_bounds, initial_bounds, learn
+from pipeline.learn.grow_bw import LearnResult, LearnSettings, learn
+from pipeline.learn.ranges import fixed_bounds, initial_bounds
 from pipeline.learn.restarts import learn_robust
 from pipeline.hashing import digest_strings, file_digest
 from pipeline.learn.inference import model_arrays, unexplained_steps

@@ -18,7 +18,7 @@ import numpy as np
 
 from pipeline.learn.baum_welch import baum_welch
 from pipeline.learn.estep import EStepPlan, plan_e_step
-from pipeline.learn.grow_bw import make_priors, regrid_lengths
+from pipeline.learn.ranges import make_priors, regrid_lengths
 from pipeline.learn.inference import ModelArrays, forward_blocks
 from pipeline.model.params import LengthBounds, ModelParams, uniform_lengths
 from pipeline.model.pomdp import Pomdp, compile_pomdp

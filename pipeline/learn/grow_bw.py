@@ -44,12 +44,10 @@ from pipeline.learn.ranges import (
     grow_bounds,
     initial_bounds,
     initial_params,
-    length_guess,
     make_priors,
     raise_floors,
     regrid_counts,
     regrid_lengths,
-    top_mass,
 )
 from pipeline.model.params import LengthBounds, ModelParams
 from pipeline.model.pomdp import Pomdp, compile_pomdp, estimate_pomdp_size, require_fits
@@ -64,17 +62,7 @@ __all__ = [
     "LearnResult",
     "Grown",
     "grow_rounds",
-    "initial_bounds",
-    "fixed_bounds",
-    "grow_bounds",
-    "top_mass",
-    "raise_floors",
-    "length_guess",
-    "regrid_lengths",
-    "regrid_counts",
     "out_of_rounds",
-    "initial_params",
-    "make_priors",
     "learn",
 ]
 

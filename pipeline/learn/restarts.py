@@ -39,7 +39,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.learn.fixed_lengths import score_lengths
-from pipeline.learn.grow_bw import LearnResult, learn, length_guess
+from pipeline.learn.grow_bw import LearnResult, learn
+from pipeline.learn.ranges import length_guess
 from pipeline.model.geometry import LoopConstraints, loop_constraints
 from pipeline.model.params import Action
 from pipeline.model.topomap import TopoMap

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from pipeline.learn.grow_bw import LearnResult, LearnSettings, length_guess
+from pipeline.learn.grow_bw import LearnResult, LearnSettings
+from pipeline.learn.ranges import length_guess
 from pipeline.model.params import Action, LengthBounds, ModelParams, Outcome, Report, Sensor, SensorClass
 from pipeline.model.pomdp import Pomdp
 from pipeline.tables import make_table

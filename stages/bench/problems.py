@@ -8,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.learn.grow_bw import LearnSettings, initial_params
+from pipeline.learn.grow_bw import LearnSettings
+from pipeline.learn.ranges import initial_params
 from pipeline.learn.inference import ModelArrays, model_arrays
 from pipeline.model.params import LengthBounds
 from pipeline.model.pomdp import compile_pomdp

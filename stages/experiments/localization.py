@@ -30,7 +30,8 @@ import pyarrow.parquet as pq
 import typer
 
 from pipeline.results.export import load_model_json
-from pipeline.learn.grow_bw import LearnSettings, initial_params
+from pipeline.learn.grow_bw import LearnSettings
+from pipeline.learn.ranges import initial_params
 from pipeline.learn.localize import decoded, filtered, prune_model
 from pipeline.model.params import LengthBounds, ModelParams, factory_actuator_model, factory_sensor_model
 from pipeline.model.pomdp import Pomdp, compile_pomdp

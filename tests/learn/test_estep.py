@@ -7,7 +7,7 @@ import pytest
 
 from pipeline.errors import ModelError
 from pipeline.learn.estep import EStepPlan, e_step, plan_e_step
-from pipeline.learn.grow_bw import initial_params
+from pipeline.learn.ranges import initial_params
 from pipeline.learn.inference import model_arrays
 from pipeline.model.params import LengthBounds
 from pipeline.model.pomdp import compile_pomdp

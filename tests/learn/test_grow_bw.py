@@ -5,16 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.learn.grow_bw import (
-    GrowSettings,
-    LearnSettings,
-    fixed_bounds,
-    grow_bounds,
-    initial_bounds,
-    learn,
-    raise_floors,
-    regrid_lengths,
-)
+from pipeline.learn.grow_bw import GrowSettings, LearnSettings, learn
+from pipeline.learn.ranges import fixed_bounds, grow_bounds, initial_bounds, raise_floors, regrid_lengths
 from pipeline.learn.inference import log_likelihood
 from pipeline.model.params import LengthBounds
 from pipeline.model.topomap import parse_map

@@ -180,7 +180,7 @@ def test_with_priors_em_never_lowers_the_posterior_objective(rng):
     import warnings
 
     from pipeline.learn.baum_welch import baum_welch
-    from pipeline.learn.grow_bw import initial_params, make_priors
+    from pipeline.learn.ranges import initial_params, make_priors
 
     topomap = two_corridor_map()
     truth = {"c1": 6, "c2": 4}
