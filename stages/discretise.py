@@ -197,8 +197,17 @@ def ray_batches(log_dir: Path, reference: bool = False) -> Callable[[], Iterator
     return stream
 
 
+REPORTS_FORMAT = 2
+"""Bumped when the reports table's columns change (2: `odometer_m` with the turns at their
+corners, and `opening_m`), so that tables made before are made again."""
+
+
 def _stamp(settings: DiscretiseSettings) -> bytes:
-    return repr(settings).encode()
+    return f"format {REPORTS_FORMAT}: {settings!r}".encode()
+
+
+def _or_empty(values: np.ndarray | None) -> np.ndarray:
+    return np.zeros(0) if values is None else values
 
 
 def discretise_log(
@@ -208,7 +217,10 @@ def discretise_log(
     settings = settings or DiscretiseSettings()
     odometry = read_odometry(log_dir)
     result: DiscreteReports = discretise(odometry, ray_batches(log_dir), settings)
-    trace = Trace(log_id, result.actions, result.reports, result.t_ns, result.usable)
+    trace = Trace(
+        log_id, result.actions, result.reports, result.t_ns, result.usable,
+        _or_empty(result.odometer_m), _or_empty(result.opening_m),
+    )
     table = traces_to_table([trace])
     meta = {b"discretiser": _stamp(settings), b"odometry_scale": repr(result.odometry_scale).encode()}
     table = table.replace_schema_metadata({**(table.schema.metadata or {}), **meta})

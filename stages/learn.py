@@ -34,6 +34,7 @@ from pipeline.results.learned import (
     runs_table,
     sensor_model_table,
 )
+from pipeline.results.fine_lengths import fine_lengths, measured_traversals
 from pipeline.results.rundir import STAMP, read_stamp, write_stamp
 from pipeline.tables import atomic_write_text, make_table, table_schema, write_table
 from pipeline.model.pomdp import estimate_pomdp_size, require_fits
@@ -65,19 +66,23 @@ class LearnOutcome:
     """log_id (a content hash) -> the log's file name, where the input was a log."""
     check: CheckResult | None = None
     """What `growbw check` found in the map at the end of learning."""
+    corridors: pa.Table | None = None
+    """The `corridors` table written (its lengths finer than a metre need the traces)."""
 
     def summary(self) -> str:
         """A table of learned against sketched lengths, and the run's figures."""
         if self.result is None:
             return f"run {self.run_id}: up to date"
         r = self.result
-        lines = [f"{'corridor':<12} {'learned':>7} {'p':>5} {'sketch':>6}  range"]
-        for row in corridors_table(r.pomdp, r.params, r.settings, self.run_id).to_pylist():
+        lines = [f"{'corridor':<12} {'learned':>7} {'p':>5} {'metres (90 %)':>20} {'sketch':>6}  range"]
+        table = self.corridors if self.corridors is not None else corridors_table(r.pomdp, r.params, r.settings, self.run_id)
+        for row in table.to_pylist():
             sketch = "" if row["sketch_m"] is None else f"{row['sketch_m']:g}"
             top = f"{row['max_m']}+" if row["open_ended"] else f"{row['max_m']}"
+            metres = f"{row['length_m']:.2f} [{row['length_lo_m']:.1f}, {row['length_hi_m']:.1f}]"
             lines.append(
                 f"{row['corridor']:<12} {row['learned_length_m']:>7} {row['probability']:>5.2f} "
-                f"{sketch:>6}  [{row['min_m']}, {top}]"
+                f"{metres:>20} {sketch:>6}  [{row['min_m']}, {top}]"
             )
         if self.usage is not None:
             for u in self.usage.to_pylist():
@@ -143,8 +148,10 @@ def learn_reports(
     # scores belong to it alone
     for stale in (STAMP, "metrics.parquet"):
         (out_dir / stale).unlink(missing_ok=True)
+    measured = measured_traversals(result.pomdp, result.params, traces)
+    fine = fine_lengths(result.pomdp, result.params.lengths, measured)
     tables = {
-        "corridors": corridors_table(result.pomdp, result.params, settings, run_id),
+        "corridors": corridors_table(result.pomdp, result.params, settings, run_id, fine),
         "corridor_lengths": corridor_lengths_table(result.pomdp, result.params, run_id),
         "sensor_model": sensor_model_table(result.params, run_id),
         "actuator_model": actuator_model_table(result.params, run_id),
@@ -160,7 +167,7 @@ def learn_reports(
     report_run(out_dir, result)
     # the stamp last: the directory is complete when it says this run
     write_stamp(out_dir, run_id)
-    return LearnOutcome(run_id, out_dir, result, tables["usage"], check=check)
+    return LearnOutcome(run_id, out_dir, result, tables["usage"], check=check, corridors=tables["corridors"])
 
 
 def usage_table(

@@ -10,6 +10,7 @@ import numpy as np
 from pipeline.discretise import evidence as compiled_evidence
 from pipeline.discretise import grid as compiled_grid
 from pipeline.discretise import motion as compiled_motion
+from pipeline.discretise.corners import corner_odometer
 from pipeline.discretise.evidence import Evidence
 from pipeline.discretise.grid import GridTrack, Observations, odometry_grid
 from pipeline.discretise.records import DiscreteReports, Motion, Odometry, RayBatch, ScanBatch
@@ -86,6 +87,8 @@ def discretise(
     if grid is None:
         grid = odometry_grid(odometry, settings)
     motion = passes.segment_motion(odometry, grid, settings)
+    odometer_m, segment_odometer_m = corner_odometer(odometry, motion)
+    motion = replace(motion, step_odometer_m=odometer_m, segment_odometer_m=segment_odometer_m)
     evidence = Evidence.for_motion(motion, settings)
     if motion.n_segments:
         evidence.wall_m = passes.wall_distances(odometry, motion, batches(), settings)

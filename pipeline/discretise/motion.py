@@ -46,13 +46,14 @@ def segment_motion(
         m.step_m, m.turn_rad, m.axis_tolerance_rad, m.drift_gain_per_m,
         int(Action.FORWARD), int(Action.TURN_LEFT), int(Action.TURN_RIGHT),
     )
-    step_k, action, segment, s_m, off_axis = steps
+    step_k, action, segment, s_m, off_axis, odometer_m = steps
     return Motion(
         step_t_ns=odometry.t_ns[step_k],
         step_action=action,
         step_segment=segment,
         step_s_m=s_m,
         step_off_axis=off_axis,
+        step_odometer_m=odometer_m,
         sample_segment=sample_segment,
         sample_s_m=sample_s,
         sample_ref_rad=sample_ref,
@@ -66,7 +67,7 @@ def _snap(ref: float, g: float) -> float:
 
 
 def _motion(
-    steps: Sequence[tuple[int, int, int, float, bool]],
+    steps: Sequence[tuple[int, int, int, float, bool, float]],
     sample_segment: np.ndarray,
     sample_s: np.ndarray,
     sample_ref: np.ndarray,
@@ -81,6 +82,7 @@ def _motion(
         step_segment=np.array([st[2] for st in steps], dtype=np.int64),
         step_s_m=np.array([st[3] for st in steps], dtype=float),
         step_off_axis=np.array([st[4] for st in steps], dtype=bool),
+        step_odometer_m=np.array([st[5] for st in steps], dtype=float),
         sample_segment=sample_segment,
         sample_s_m=sample_s,
         sample_ref_rad=sample_ref,

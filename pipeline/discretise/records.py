@@ -132,8 +132,9 @@ def flat_ranges(batch: RayBatch | ScanBatch) -> np.ndarray:
 class Motion:
     """Steps and the segment frame of every odometry sample.
 
-    steps: action, time, segment and progress `s` (m along the segment's axis) per step,
-    shapes (K,). Per sample (N,): segment, s, reference heading, off-axis flag.
+    steps: action, time, segment, progress `s` (m along the segment's axis) and odometer
+    (m along the axes since the log's start: `s` that never resets) per step, shapes (K,).
+    Per sample (N,): segment, s, reference heading, off-axis flag.
     """
 
     step_t_ns: np.ndarray
@@ -141,10 +142,14 @@ class Motion:
     step_segment: np.ndarray
     step_s_m: np.ndarray
     step_off_axis: np.ndarray
+    step_odometer_m: np.ndarray
     sample_segment: np.ndarray
     sample_s_m: np.ndarray
     sample_ref_rad: np.ndarray
     n_segments: int
+    segment_odometer_m: np.ndarray | None = None
+    """Per segment, the odometer at its start (s = 0), once `corners.corner_odometer` has
+    moved the turns to their corners; None before."""
 
     @property
     def n_steps(self) -> int:
@@ -161,6 +166,12 @@ class DiscreteReports:
     usable: np.ndarray
     odometry_scale: float = 1.0
     """True metres per odometry metre, as the range sensors measured it (1: not measured)."""
+    odometer_m: np.ndarray | None = None
+    """Per step, calibrated metres driven along the corridors' axes since the log's start
+    (at a turn: where the robot turned)."""
+    opening_m: np.ndarray | None = None
+    """Per step, the odometer at the middle of the widest side opening its reports attach
+    to it; NaN where none (`pipeline.results.fine_lengths` places nodes by it)."""
 
     def __len__(self) -> int:
         return len(self.t_ns)

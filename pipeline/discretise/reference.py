@@ -277,7 +277,7 @@ def segment_motion(
     sample_segment = np.zeros(n, dtype=np.int64)
     sample_s = np.zeros(n)
     sample_ref = np.zeros(n)
-    steps: list[tuple[int, int, int, float, bool]] = []
+    steps: list[tuple[int, int, int, float, bool, float]] = []
     if n == 0:
         return _motion(steps, sample_segment, sample_s, sample_ref, 0)
     yaw = odometry.yaw_rad
@@ -291,7 +291,7 @@ def segment_motion(
     have_grid = (
         (odometry.t_ns >= grid.t_ns[0] - 5_000_000_000) if grid is not None else np.zeros(n, bool)
     )
-    segment, s, acc = 0, 0.0, 0.0
+    segment, s, acc, travel = 0, 0.0, 0.0, 0.0
     off_axis_m = 0.0
     for k in range(n):
         if k > 0:
@@ -300,22 +300,23 @@ def segment_motion(
             ds = dx * math.cos(ref) + dy * math.sin(ref)
             s += ds
             acc += ds
+            travel += ds
             dist = math.hypot(dx, dy)
             dev = yaw[k] - ref
             if abs(dev) > settings.motion.axis_tolerance_rad:
                 off_axis_m += dist
             while acc >= settings.motion.step_m:
                 acc -= settings.motion.step_m
-                steps.append((k, Action.FORWARD, segment, s - acc, off_axis_m > 0.5 * settings.motion.step_m))
+                steps.append((k, Action.FORWARD, segment, s - acc, off_axis_m > 0.5 * settings.motion.step_m, travel - acc))
                 off_axis_m = 0.0
             while abs(dev) > settings.motion.turn_rad:
                 if acc >= 0.5 * settings.motion.step_m:
-                    steps.append((k, Action.FORWARD, segment, s - acc + settings.motion.step_m, False))
+                    steps.append((k, Action.FORWARD, segment, s - acc + settings.motion.step_m, False, travel))
                 turn = Action.TURN_LEFT if dev > 0 else Action.TURN_RIGHT
                 ref += QUARTER if dev > 0 else -QUARTER
                 segment += 1
                 s, acc = 0.0, 0.0
-                steps.append((k, turn, segment, 0.0, False))
+                steps.append((k, turn, segment, 0.0, False, travel))
                 dev = yaw[k] - ref
             if abs(dev) < settings.motion.axis_tolerance_rad:
                 if grid_at is not None and have_grid[k]:
@@ -326,7 +327,7 @@ def segment_motion(
         sample_s[k] = s
         sample_ref[k] = ref
     if acc >= 0.5 * settings.motion.step_m:  # the log ends mid-metre: round as at a turn
-        steps.append((n - 1, Action.FORWARD, segment, s - acc + settings.motion.step_m, False))
+        steps.append((n - 1, Action.FORWARD, segment, s - acc + settings.motion.step_m, False, travel))
     return _motion(steps, sample_segment, sample_s, sample_ref, segment + 1, odometry)
 
 

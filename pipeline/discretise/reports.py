@@ -18,6 +18,9 @@ def make_reports(motion: Motion, evidence: Evidence) -> DiscreteReports:
     st = evidence.settings
     k = motion.n_steps
     reports = np.full((k, 3), NO_READING, dtype=np.int8)
+    opening_m = np.full(k, np.nan)
+    widest = np.zeros(k)
+    segment_start_m = _segment_starts(motion) if motion.segment_odometer_m is None else motion.segment_odometer_m
     # sides: a turn step starts its segment at s = 0, where the robot stands at the node
     for side in (0, 1):
         col = 1 + side
@@ -50,6 +53,9 @@ def make_reports(motion: Motion, evidence: Evidence) -> DiscreteReports:
                 if extent > best.get(step, 0.0):
                     best[step] = extent
                     reports[step, col] = size_of(extent, st)
+                if extent > widest[step]:
+                    widest[step] = extent
+                    opening_m[step] = segment_start_m[seg] + centre
     # front
     if evidence.front_segment:
         fseg = np.concatenate(evidence.front_segment)
@@ -67,7 +73,18 @@ def make_reports(motion: Motion, evidence: Evidence) -> DiscreteReports:
             if d[j] <= st.front.front_match_m:
                 reports[i, 0] = fc[lo + j]
     usable = _usable(motion, evidence, reports)
-    return DiscreteReports(motion.step_t_ns, motion.step_action, reports, usable)
+    return DiscreteReports(
+        motion.step_t_ns, motion.step_action, reports, usable,
+        odometer_m=motion.step_odometer_m, opening_m=opening_m,
+    )
+
+
+def _segment_starts(motion: Motion) -> np.ndarray:
+    """The odometer where each segment starts: 0 for the first, the turn for the others."""
+    starts = np.zeros(max(motion.n_segments, 1))
+    turns = np.flatnonzero(motion.step_action != Action.FORWARD)
+    starts[motion.step_segment[turns]] = motion.step_odometer_m[turns]
+    return starts
 
 
 def _usable(motion: Motion, evidence: Evidence, reports: np.ndarray) -> np.ndarray:

@@ -45,18 +45,19 @@ def integrate_motion(
 ) -> tuple:
     """Odometry -> steps along a reference heading (see `motion.segment_motion`).
 
-    Returns per step (sample index, action, segment, s, off-axis flag) and per sample
-    (segment, s, reference heading), and the number of segments.
+    Returns per step (sample index, action, segment, s, off-axis flag, odometer) and per
+    sample (segment, s, reference heading), and the number of segments. The odometer is
+    the progress along the reference summed over the whole log (s never resets in it).
     """
     n = len(x_m)
     quarter = 0.5 * math.pi
     sample_segment = np.zeros(n, dtype=np.int64)
     sample_s = np.zeros(n)
     sample_ref = np.zeros(n)
-    steps = [(0, 0, 0, 0.0, False)]  # (sample, action, segment, s, off axis); typed by this
+    steps = [(0, 0, 0, 0.0, False, 0.0)]  # (sample, action, segment, s, off axis, odometer); typed by this
     steps.pop()
     ref = ref0_rad
-    segment, s, acc = 0, 0.0, 0.0
+    segment, s, acc, travel = 0, 0.0, 0.0, 0.0
     off_axis_m = 0.0
     for k in range(n):
         if k > 0:
@@ -65,22 +66,23 @@ def integrate_motion(
             ds = dx * math.cos(ref) + dy * math.sin(ref)
             s += ds
             acc += ds
+            travel += ds
             dist = math.hypot(dx, dy)
             dev = yaw_rad[k] - ref
             if abs(dev) > axis_tolerance_rad:
                 off_axis_m += dist
             while acc >= step_m:
                 acc -= step_m
-                steps.append((k, forward, segment, s - acc, off_axis_m > 0.5 * step_m))
+                steps.append((k, forward, segment, s - acc, off_axis_m > 0.5 * step_m, travel - acc))
                 off_axis_m = 0.0
             while abs(dev) > turn_rad:
                 if acc >= 0.5 * step_m:
-                    steps.append((k, forward, segment, s - acc + step_m, False))
+                    steps.append((k, forward, segment, s - acc + step_m, False, travel))
                 turn = turn_left if dev > 0 else turn_right
                 ref += quarter if dev > 0 else -quarter
                 segment += 1
                 s, acc = 0.0, 0.0
-                steps.append((k, turn, segment, 0.0, False))
+                steps.append((k, turn, segment, 0.0, False, travel))
                 dev = yaw_rad[k] - ref
             if abs(dev) < axis_tolerance_rad:
                 if use_grid and have_grid[k]:
@@ -92,16 +94,17 @@ def integrate_motion(
         sample_s[k] = s
         sample_ref[k] = ref
     if n > 0 and acc >= 0.5 * step_m:  # the log ends mid-metre: round as at a turn
-        steps.append((n - 1, forward, segment, s - acc + step_m, False))
+        steps.append((n - 1, forward, segment, s - acc + step_m, False, travel))
     n_steps = len(steps)
     step_k = np.empty(n_steps, dtype=np.int64)
     step_action = np.empty(n_steps, dtype=np.int8)
     step_segment = np.empty(n_steps, dtype=np.int64)
     step_s = np.empty(n_steps)
     step_off = np.empty(n_steps, dtype=np.bool_)
+    step_odometer = np.empty(n_steps)
     for i in range(n_steps):
-        step_k[i], step_action[i], step_segment[i], step_s[i], step_off[i] = steps[i]
-    return (step_k, step_action, step_segment, step_s, step_off), sample_segment, sample_s, sample_ref, segment + 1
+        step_k[i], step_action[i], step_segment[i], step_s[i], step_off[i], step_odometer[i] = steps[i]
+    return (step_k, step_action, step_segment, step_s, step_off, step_odometer), sample_segment, sample_s, sample_ref, segment + 1
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

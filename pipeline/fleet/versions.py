@@ -19,6 +19,7 @@ from pipeline.learn.grow_bw import LearnSettings
 from pipeline.model.params import ModelParams
 from pipeline.model.traces import Trace, read_reports
 from pipeline.results.export import write_model_json
+from pipeline.results.fine_lengths import fine_lengths, measured_traversals
 from pipeline.results.rundir import write_stamp
 from pipeline.results.learned import (
     actuator_model_table,
@@ -56,9 +57,10 @@ def version_dir(workspace: Path, site: str, version: int, night: str) -> Path:
 
 def version_tables(
     site: str, version: int, night: str, result: NightResult, site_model: ModelParams,
-    health: Sequence[Mapping[str, Any]], settings: LearnSettings,
+    health: Sequence[Mapping[str, Any]], settings: LearnSettings, traces: Sequence[Trace] = (),
 ) -> dict[str, pa.Table]:
-    """A version's tables: those of a learned run, robot models tagged with their robot."""
+    """A version's tables: those of a learned run, robot models tagged with their robot;
+    the lengths finer than a metre measured over the night's `traces`."""
     run_id = f"{site}/v{version}"
     pomdp, params = result.pomdp, result.state.params
     tag = {"site": site, "version": version, "night": night}
@@ -73,8 +75,9 @@ def version_tables(
         return make_table(name, columns)
 
     health_cols = {k: [h[k] for h in health] for k in HEALTH_COLUMNS}
+    fine = fine_lengths(pomdp, site_model.lengths, measured_traversals(pomdp, site_model, traces))
     return {
-        "corridors": corridors_table(pomdp, site_model, settings, run_id),
+        "corridors": corridors_table(pomdp, site_model, settings, run_id, fine),
         "corridor_lengths": corridor_lengths_table(pomdp, site_model, run_id),
         "robot_sensor_model": per_robot("robot_sensor_model", sensor_model_table),
         "robot_actuator_model": per_robot("robot_actuator_model", actuator_model_table),
@@ -95,7 +98,7 @@ def write_version(
         built.mkdir()
         write_state(built / "state.json", result.state)
         site_model = result.state.params.site_model(sorted(result.counts))
-        for name, table in version_tables(site, version, night, result, site_model, health, settings).items():
+        for name, table in version_tables(site, version, night, result, site_model, health, settings, traces).items():
             write_table(table, built / f"{name}.parquet")
         write_model_json(built / "model.json", result.pomdp, site_model)
         if traces:

@@ -41,7 +41,7 @@ def bridged_pieces(log: Trace, max_gap_steps: int = DEFAULT_BRIDGE_STEPS, min_st
     kept = [(a, b) for a, b in joined if b - a >= min_steps]
     reports = log.reports.copy()
     reports[~log.usable] = NO_READING
-    bridged = Trace(log.name, log.actions, reports, log.t_ns, np.ones(len(log), dtype=bool))
+    bridged = Trace(log.name, log.actions, reports, log.t_ns, np.ones(len(log), dtype=bool), log.odometer_m, log.opening_m)
     if kept == [(0, len(log))]:
         return [bridged]
     return [bridged.window(a, b, f"{log.name}#{k + 1}") for k, (a, b) in enumerate(kept)]

@@ -31,6 +31,9 @@ __all__ = [
 NO_READING = -1
 """Report code of a sensor that gave no reading at a step (it counts as no evidence)."""
 
+OPTIONAL_COLUMNS = ("usable", "odometer_m", "opening_m")
+"""Columns of the `reports` table that a table made elsewhere may lack."""
+
 _ACTION_CODES = {a.label: a.value for a in Action}
 _REPORT_CODES = {r.label: r.value for r in Report}
 
@@ -51,6 +54,12 @@ class Trace:
     t_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     usable: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     """Per step, whether a corridor map can explain it, shape (T,); all True by default."""
+    odometer_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """Per step, calibrated metres driven along the axes since the log's start, shape (T,);
+    NaN where unknown (the default: a trace without odometry)."""
+    opening_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """Per step, the odometer at the middle of the side opening reported at it, shape (T,);
+    NaN where none."""
 
     def __post_init__(self) -> None:
         actions = np.asarray(self.actions, dtype=np.int8)
@@ -67,6 +76,14 @@ class Trace:
         if t_ns.shape != actions.shape or usable.shape != actions.shape:
             msg = f"trace {self.name}: {len(actions)} actions but {len(t_ns)} times and {len(usable)} usable flags"
             raise ValueError(msg)
+        for name in ("odometer_m", "opening_m"):
+            values = np.asarray(getattr(self, name), dtype=float)
+            if values.size == 0:
+                values = np.full(len(actions), np.nan)
+            if values.shape != actions.shape:
+                msg = f"trace {self.name}: {len(actions)} actions but {len(values)} values of {name}"
+                raise ValueError(msg)
+            object.__setattr__(self, name, values)
         # the compiled kernels index by these codes unchecked: a bad one must not get there
         if actions.size and not (0 <= actions.min() and actions.max() < N_ACTIONS):
             msg = f"trace {self.name}: action codes must lie in [0, {N_ACTIONS})"
@@ -90,6 +107,8 @@ class Trace:
             self.reports[start:stop],
             self.t_ns[start:stop],
             self.usable[start:stop],
+            self.odometer_m[start:stop],
+            self.opening_m[start:stop],
         )
 
     def usable_spans(self, min_steps: int = 2) -> list[tuple[int, int]]:
@@ -120,6 +139,9 @@ def traces_to_table(traces: Sequence[Trace]) -> pa.Table:
         for k, sensor in enumerate(Sensor):
             cols[sensor.label].extend(labels[tr.reports[:, k]].tolist())
         cols["usable"].extend(tr.usable.tolist())
+        for name in OPTIONAL_COLUMNS[1:]:
+            values = getattr(tr, name)
+            cols[name].extend(None if np.isnan(v) else v for v in values.tolist())
     return make_table("reports", cols)
 
 
@@ -147,6 +169,8 @@ class _Columns(NamedTuple):
     reports: np.ndarray
     t_ns: np.ndarray
     usable: np.ndarray
+    odometer_m: np.ndarray
+    opening_m: np.ndarray
 
 
 def _split_by_log(table: pa.Table, source: str) -> dict[str, _Columns]:
@@ -162,6 +186,12 @@ def _split_by_log(table: pa.Table, source: str) -> dict[str, _Columns]:
         if "usable" in table.column_names
         else np.ones(table.num_rows, dtype=bool)
     )
+    distances = [
+        table[name].to_numpy(zero_copy_only=False).astype(float)
+        if name in table.column_names
+        else np.full(table.num_rows, np.nan)
+        for name in OPTIONAL_COLUMNS[1:]
+    ]
     names = pc.unique(table["log_id"])
     which = pc.index_in(table["log_id"], value_set=names).to_numpy(zero_copy_only=False)
     order = np.argsort(which, kind="stable")  # each log's rows together, in table order
@@ -169,13 +199,15 @@ def _split_by_log(table: pa.Table, source: str) -> dict[str, _Columns]:
     out = {}
     for k, log_id in enumerate(names.to_pylist()):
         rows = order[starts[k] : starts[k + 1]]
-        out[str(log_id)] = _Columns(step[rows], actions[rows], reports[rows], t_ns[rows], usable[rows])
+        out[str(log_id)] = _Columns(
+            step[rows], actions[rows], reports[rows], t_ns[rows], usable[rows], *(d[rows] for d in distances)
+        )
     return out
 
 
 def _check_columns(names: Iterable[str], source: str) -> None:
     missing = [
-        n for n in table_schema("reports").names if n not in set(names) and n != "usable"
+        n for n in table_schema("reports").names if n not in set(names) and n not in OPTIONAL_COLUMNS
     ]
     if missing:
         msg = f"{source}: not a reports table: missing column(s) {', '.join(missing)}"
@@ -192,6 +224,8 @@ def _trace(name: str, parts: Sequence[_Columns]) -> Trace:
         np.concatenate([p.reports for p in parts])[order],
         np.concatenate([p.t_ns for p in parts])[order],
         np.concatenate([p.usable for p in parts])[order],
+        np.concatenate([p.odometer_m for p in parts])[order],
+        np.concatenate([p.opening_m for p in parts])[order],
     )
 
 

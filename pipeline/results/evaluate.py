@@ -7,6 +7,7 @@ corridors err.
 
 from __future__ import annotations
 
+import statistics
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -25,10 +26,25 @@ class CorridorScore:
     learned_m: int
     true_m: int
     probability: float
+    length_m: float | None = None
+    """The length finer than a metre and its 90 % interval, where the table has them."""
+    lo_m: float | None = None
+    hi_m: float | None = None
 
     @property
     def error_m(self) -> int:
         return self.learned_m - self.true_m
+
+    @property
+    def fine_error_m(self) -> float | None:
+        return None if self.length_m is None else self.length_m - self.true_m
+
+    @property
+    def covered(self) -> bool | None:
+        """Whether the 90 % interval holds the true length."""
+        if self.lo_m is None or self.hi_m is None:
+            return None
+        return self.lo_m <= self.true_m <= self.hi_m
 
 
 @dataclass(frozen=True)
@@ -59,6 +75,18 @@ class Evaluation:
     def mean_abs_error_m(self) -> float:
         return sum(abs(s.error_m) for s in self.scores) / max(1, len(self.scores))
 
+    @property
+    def median_length_error_m(self) -> float | None:
+        """Median |length_m - truth| over the corridors (None without length_m)."""
+        errors = [abs(e) for e in (s.fine_error_m for s in self.scores) if e is not None]
+        return float(statistics.median(errors)) if errors else None
+
+    @property
+    def interval_coverage(self) -> float | None:
+        """Share of corridors whose 90 % interval holds the true length."""
+        covered = [c for c in (s.covered for s in self.scores) if c is not None]
+        return sum(covered) / len(covered) if covered else None
+
     def metrics_table(self, run_id: str, truth_path: str | None = None) -> pa.Table:
         return make_table(
             "metrics",
@@ -71,6 +99,8 @@ class Evaluation:
                 "tolerance_m": [self.tolerance_m],
                 "max_error_m": [self.max_error_m],
                 "mean_abs_error_m": [self.mean_abs_error_m],
+                "median_length_error_m": [self.median_length_error_m],
+                "length_interval_coverage": [self.interval_coverage],
                 "truth_path": [truth_path],
             },
         )
@@ -80,7 +110,8 @@ def evaluate_corridors(
     corridors: pa.Table, truth: Mapping[str, int], truth_source: str, tolerance_m: int = 0
 ) -> Evaluation:
     """Score a `corridors` table against truth lengths (which must name the same corridors)."""
-    rows = corridors.select(["corridor", "grp", "learned_length_m", "probability"]).to_pylist()
+    fine = [c for c in ("length_m", "length_lo_m", "length_hi_m") if c in corridors.column_names]
+    rows = corridors.select(["corridor", "grp", "learned_length_m", "probability", *fine]).to_pylist()
     names = [r["corridor"] for r in rows]
     unknown = [c for c in truth if c not in names]
     if unknown:
@@ -90,7 +121,7 @@ def evaluate_corridors(
         raise TruthError(f"{truth_source}: no length for corridor {missing[0]!r}")
     scores = tuple(
         CorridorScore(r["corridor"], r["grp"], int(r["learned_length_m"]), truth[r["corridor"]],
-                      float(r["probability"]))
+                      float(r["probability"]), r.get("length_m"), r.get("length_lo_m"), r.get("length_hi_m"))
         for r in rows
     )
     return Evaluation(scores, tolerance_m)

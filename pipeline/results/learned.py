@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import resource
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -13,6 +14,7 @@ from pipeline.learn.grow_bw import LearnResult, LearnSettings
 from pipeline.learn.ranges import length_guess
 from pipeline.model.params import Action, LengthBounds, ModelParams, Outcome, Report, Sensor, SensorClass
 from pipeline.model.pomdp import Pomdp
+from pipeline.results.fine_lengths import FineLength, fine_lengths
 from pipeline.tables import make_table
 
 __all__ = [
@@ -44,12 +46,18 @@ def most_probable_length(pmf: np.ndarray, bounds: LengthBounds, q: float) -> tup
     return bounds.lmin + k, float(exact[k])
 
 
-def corridors_table(pomdp: Pomdp, params: ModelParams, settings: LearnSettings, run_id: str = "") -> pa.Table:
-    """One row per corridor; `sketch_m` is the map's guess that informed the prior."""
+def corridors_table(
+    pomdp: Pomdp, params: ModelParams, settings: LearnSettings, run_id: str = "",
+    fine: Mapping[str, FineLength] | None = None,
+) -> pa.Table:
+    """One row per corridor; `sketch_m` is the map's guess that informed the prior; the
+    lengths finer than a metre from `fine` (group -> `FineLength`), else from the learned
+    distributions alone."""
     topomap = pomdp.topomap
+    fine = fine or fine_lengths(pomdp, params.lengths, [])
     rows: dict[str, list] = {k: [] for k in (
         "corridor", "grp", "learned_length_m", "probability", "min_m", "max_m", "open_ended",
-        "sketch_m",
+        "sketch_m", "length_m", "length_lo_m", "length_hi_m", "traversals",
     )}
     rows["run_id"] = [run_id] * len(topomap.corridors)
     for name in topomap.corridors:
@@ -65,6 +73,11 @@ def corridors_table(pomdp: Pomdp, params: ModelParams, settings: LearnSettings, 
         rows["open_ended"].append(bounds.open_ended)
         guess = length_guess(group, settings)
         rows["sketch_m"].append(None if guess is None else guess[0])
+        measured = fine[group.name]
+        rows["length_m"].append(measured.length_m)
+        rows["length_lo_m"].append(measured.lo_m)
+        rows["length_hi_m"].append(measured.hi_m)
+        rows["traversals"].append(measured.traversals)
     return make_table("corridors", rows)
 
 

@@ -17,6 +17,8 @@ recording written in every container gives identical reports and learned tables.
 from __future__ import annotations
 
 import json
+import math
+import statistics
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -66,6 +68,10 @@ class MatrixRow:
     """Per corridor: the reported probability of its most probable length."""
     errors_m: tuple[int, ...] = ()
     """Per corridor: most probable length minus the true one."""
+    fine_errors_m: tuple[float, ...] = ()
+    """Per corridor: `length_m` minus the true length."""
+    covered: tuple[bool, ...] = ()
+    """Per corridor: whether [length_lo_m, length_hi_m] holds the true length."""
 
 
 def _digest_tables(directory: Path, names: tuple[str, ...]) -> str:
@@ -97,6 +103,7 @@ def run_one(job: tuple) -> MatrixRow:
         _digest_tables(reports.parent, ("reports",)), _digest_tables(where / "out", COMPARED),
         variant, profile, use_xy,
         tuple(s.probability for s in ev.scores), tuple(s.error_m for s in ev.scores),
+        tuple(float(s.fine_error_m or 0.0) for s in ev.scores), tuple(bool(s.covered) for s in ev.scores),
     )
 
 
@@ -112,10 +119,15 @@ def honesty(rows: list[MatrixRow]) -> str:
     sure = [e for x, e in zip(p, err) if x >= 0.9]
     wrong_but_sure = sum(1 for x, e in zip(p, err) if x >= 0.6 and abs(e) > 1)
     share = f"{100 * sum(e == 0 for e in sure) / len(sure):.1f} %" if sure else "-"
+    fine = [abs(e) for r in first.values() for e in r.fine_errors_m]
+    covered = [c for r in first.values() for c in r.covered]
     return "\n".join([
         cal.format(),
         f"reported p >= 0.9: {len(sure)} corridors, exactly right {share} (target >= 95 %)",
         f"more than 1 m wrong with p >= 0.6: {wrong_but_sure} (target 0)",
+        f"length_m: median |length_m - truth| {statistics.median(fine) if fine else math.nan:.3f} m (target <= 0.25 m); "
+        f"90 % interval holds the truth in {100 * sum(covered) / max(1, len(covered)):.1f} % of {len(covered)} corridors "
+        "(target >= 90 %)",
     ])
 
 

@@ -11,11 +11,25 @@ from pipeline.tables import make_table
 
 
 def corridors(rows):
-    cols = {k: [] for k in ("run_id", "corridor", "grp", "learned_length_m", "probability", "min_m", "max_m", "open_ended", "sketch_m")}
-    for name, grp, learned in rows:
-        for k, v in zip(cols, ("r", name, grp, learned, 0.9, 2, 14, True, None)):
+    """A corridors table; a row is (name, grp, learned) or (name, grp, learned, length_m)."""
+    cols = {k: [] for k in (
+        "run_id", "corridor", "grp", "learned_length_m", "probability", "min_m", "max_m", "open_ended", "sketch_m",
+        "length_m", "length_lo_m", "length_hi_m", "traversals",
+    )}
+    for name, grp, learned, *fine in rows:
+        length = fine[0] if fine else float(learned)
+        for k, v in zip(cols, ("r", name, grp, learned, 0.9, 2, 14, True, None, length, length - 0.5, length + 0.5, 1)):
             cols[k].append(v)
     return make_table("corridors", cols)
+
+
+def test_lengths_finer_than_a_metre_are_scored_by_their_median_error_and_coverage():
+    table = corridors([("a", "a", 5, 4.3), ("b", "b", 5, 5.1), ("c", "c", 3, 3.6)])
+    ev = evaluate_corridors(table, {"a": 4, "b": 5, "c": 3}, "t.csv")
+    assert round(ev.median_length_error_m, 6) == 0.3
+    assert round(ev.interval_coverage, 6) == round(2 / 3, 6)  # c's [3.1, 4.1] misses 3
+    row = ev.metrics_table("r").to_pylist()[0]
+    assert row["length_interval_coverage"] == ev.interval_coverage
 
 
 def test_group_counts_once_however_many_members_err():
