@@ -16,7 +16,7 @@ import numpy as np
 from pipeline.discretise.records import Motion, Odometry
 from pipeline.model.params import Action
 
-__all__ = ["CORNER_MAX_M", "corner_odometer"]
+__all__ = ["CORNER_MAX_M", "corner_odometer", "corner_offsets"]
 
 LINE_FROM_M = 1.5
 """Straight driving this far (and up to `LINE_TO_M`) from a turn shows the centre line."""
@@ -29,10 +29,19 @@ def corner_odometer(odometry: Odometry, motion: Motion) -> tuple[np.ndarray, np.
     """Per step, the odometer with every turn moved to its corner, shape (K,); per segment,
     the corrected odometer of its start (s = 0), shape (n_segments,)."""
     raw = motion.step_odometer_m
-    n_seg = max(motion.n_segments, 1)
-    starts = np.zeros(n_seg)
+    starts = np.zeros(max(motion.n_segments, 1))
     if motion.n_steps == 0 or len(odometry) < 2:
         return raw.copy(), starts
+    turns, arrive, depart = corner_offsets(odometry, motion)
+    return _corrected(motion, raw, turns, arrive, depart, starts)
+
+
+def corner_offsets(odometry: Odometry, motion: Motion) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per turn step (their indices first): how far the corner lies beyond the turn on the
+    corridor left (`arrive`), and how far past the corner the turn is on the one entered
+    (`depart`), metres; 0 where the driving around the turn does not say."""
+    raw = motion.step_odometer_m
+    n_seg = max(motion.n_segments, 1)
     seg = motion.sample_segment
     ref = motion.sample_ref_rad
     dx = np.diff(odometry.x_m, prepend=odometry.x_m[0])
@@ -65,6 +74,10 @@ def corner_odometer(odometry: Odometry, motion: Motion) -> tuple[np.ndarray, np.
         a_m, d_m = -sign * v_out, sign * (v_turn - v_in)
         if abs(a_m) <= CORNER_MAX_M and abs(d_m) <= CORNER_MAX_M:
             arrive[j], depart[j] = a_m, d_m
+    return turns, arrive, depart
+
+
+def _corrected(motion: Motion, raw: np.ndarray, turns: np.ndarray, arrive: np.ndarray, depart: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     cut = np.zeros(motion.n_steps)
     cut[turns] = arrive + depart
     shift = np.cumsum(cut)  # what the arcs cut off, up to and including each step

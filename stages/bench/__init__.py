@@ -12,6 +12,7 @@
 | `discretise`  | the compiled discretiser against its numpy reference, on a 2-hour log     |
 | `learn-day`   | `growbw learn` of a 2-hour log against a bare AnyReader read of it        |
 | `nightly-spread` | a night of 20 logs on 1 and 2 workers: ingest and discretise, and all  |
+| `robust`      | the robust learner (several starts) against one GROW-BW run: time, memory |
 
 A benchmark is a function `(sizes, workdir, progress) -> Measurement` in a module of its
 own (`stages.bench.harness` has the types); add it to `BENCHMARKS` to run it.
@@ -36,6 +37,7 @@ from stages.bench.harness import (
 from stages.bench.ingest import ingest_vs_anyreader
 from stages.bench.linear import linear_cost
 from stages.bench.memory import memory_peak
+from stages.bench.robust import robust_vs_single
 from stages.bench.vs_hmmlearn import hmmlearn_iteration
 
 __all__ = [
@@ -61,5 +63,6 @@ BENCHMARKS: dict[str, Benchmark] = {
     "discretise": discretise_vs_reference,
     "learn-day": learn_vs_anyreader,
     "nightly-spread": nightly_spread,
+    "robust": robust_vs_single,
 }
 """Every benchmark by name, in the order `make bench` runs them."""

@@ -10,6 +10,7 @@ import pytest
 
 from pipeline.learn.grow_bw import LearnSettings
 from pipeline.model.traces import Trace, traces_to_table
+from pipeline.model.truth import load_truth
 from pipeline.sim.sampling import sample_traces
 from pipeline.tables import write_table
 from stages.learn import learn_reports
@@ -98,6 +99,13 @@ def test_learn_as_make_learn_does_finds_the_map_and_ends_with_its_outputs(tmp_pa
     html = (tmp_path / "out" / "report.html").read_text()
     assert "Score:" in html and "at a tolerance of 0 m" in html
     assert "<td>run.mcap</td>" in html and " UTC</td>" in html
+    # lengths finer than a metre, measured over the traversals: near the truth, inside their interval
+    truth = load_truth(hallway / "truth.csv")
+    rows = pq.read_table(tmp_path / "out" / "corridors.parquet").to_pylist()
+    errors = sorted(abs(r["length_m"] - truth[r["corridor"]]) for r in rows)
+    assert errors[len(errors) // 2] <= 0.25, errors
+    assert all(r["length_lo_m"] <= r["length_m"] <= r["length_hi_m"] for r in rows)
+    assert sum(r["traversals"] > 0 for r in rows) >= 0.8 * len(rows)
 
 
 def test_a_map_is_found_beside_a_bag_else_in_data_raw_else_one_line(tmp_path, monkeypatch):
