@@ -24,6 +24,9 @@ When the default run's lengths leave a loop open, the nearest closed lengths are
 first hypothesis. A start shapes only where EM begins (`grow_bw.learn`'s `start`), never
 the priors, so the runs are compared on equal terms.
 
+The search stops once a hypothesis's run ends at the best answer so far: a second start
+from elsewhere in the same basin (`_confirmed`), which on most logs is the first hypothesis.
+
 Measured on ACES (topology only, short off-map stretches bridged): the default start ends
 9 of 12 corridors wrong at log-likelihood -879.3; 5 of 7 run-length hypotheses end within
 1 m of the truth at -867.6 to -869.4, the others wrong at -872.2 or worse.
@@ -155,6 +158,15 @@ def _closed(
     return dict(lengths) if nearest is None else {g: float(v) for g, v in nearest.items()}
 
 
+def _confirmed(records: Sequence[StartRecord]) -> bool:
+    """Whether a hypothesis's run has ended where the best run so far did: a second start
+    from elsewhere in the same basin, so further starts are not worth their time."""
+    if len(records) < 2:
+        return False
+    best = max(range(len(records)), key=lambda k: records[k].score)
+    return any(k != best and dict(r.lengths) == dict(records[best].lengths) for k, r in enumerate(records))
+
+
 def propose_start(
     topomap: TopoMap,
     runs_m: np.ndarray,
@@ -183,9 +195,10 @@ def learn_robust(
     settings: LearnSettings | None = None,
     progress: ProgressFn | None = None,
 ) -> RobustResult:
-    """GROW-BW from the default start and `settings.starts - 1` hypotheses; the run whose
-    most probable lengths, fixed, explain all traces best, their prior added, wins (ties:
-    the earlier). One start runs GROW-BW alone."""
+    """GROW-BW from the default start and up to `settings.starts - 1` hypotheses (fewer
+    once one confirms the best answer); the run whose most probable lengths, fixed,
+    explain all traces best, their prior added, wins (ties: the earlier). One start runs
+    GROW-BW alone."""
     settings = settings or LearnSettings()
     began = time.perf_counter()
     rng = np.random.default_rng(settings.seed)
@@ -196,15 +209,18 @@ def learn_robust(
     records: list[StartRecord] = []
     tried: set[tuple[tuple[str, float], ...]] = set()
 
+    scored: dict[tuple[tuple[str, int], ...], float] = {}
+
     def run(start: Mapping[str, float] | None) -> None:
         started = time.perf_counter()
         result = learn(topomap, traces, settings, progress=progress, start=start)
         lengths = mode_lengths(result)
-        fixed = (
-            score_lengths(topomap, traces, _per_corridor(topomap, lengths), settings).log_likelihood
-            if settings.starts > 1
-            else result.log_likelihood
-        )
+        answer = tuple(sorted(lengths.items()))
+        if settings.starts <= 1:
+            scored[answer] = result.log_likelihood
+        elif answer not in scored:  # a start that ends where another did is scored once
+            scored[answer] = score_lengths(topomap, traces, _per_corridor(topomap, lengths), settings).log_likelihood
+        fixed = scored[answer]
         prior = answer_log_prior(topomap, lengths, settings, constraints)
         results.append(result)
         records.append(StartRecord(start, lengths, result.log_likelihood, fixed, prior, time.perf_counter() - started))
@@ -219,7 +235,7 @@ def learn_robust(
     if constraints.n_constraints and not constraints.satisfied(first):
         pending.append(_closed({g: float(v) for g, v in first.items()}, constraints, ranges))
     attempts = 0
-    while len(results) < settings.starts and attempts < 20 * settings.starts:
+    while len(results) < settings.starts and attempts < 20 * settings.starts and not _confirmed(records):
         attempts += 1
         start = pending.pop(0) if pending else propose_start(topomap, runs_m, rng, settings, constraints)
         key = tuple(sorted(start.items()))

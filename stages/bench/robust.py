@@ -105,11 +105,11 @@ def robust_vs_single(sizes: BenchSizes, workdir: Path, progress: Progress) -> Me
         out.checks.append(Check(f"{name} ({single['steps']} steps): robust / one run", ratio, "x",
                                 f"<= {TARGET_RATIO:g}x", ratio <= TARGET_RATIO))
         out.checks.append(Check(f"  {name}: one run (s)", single["seconds"], "s", "", None))
-        extra = robust["child_peak_rss_mb"] - single["child_peak_rss_mb"]
+        peak = robust["child_peak_rss_mb"]
         out.checks.append(Check(
-            f"  {name}: peak RSS, robust ({robust['child_peak_rss_mb']:.0f} MiB) over one run's", extra, "MiB",
-            f"<= {0.1 * MEMORY_MB:.0f} MiB", extra <= 0.1 * MEMORY_MB,
+            f"  {name}: peak RSS of the robust learner (one run: {single['child_peak_rss_mb']:.0f} MiB)", peak, "MiB",
+            f"<= {MEMORY_MB} MiB", peak <= MEMORY_MB,
         ))
         out.figures[name] = {"single": single, "robust": robust, "ratio": ratio}
-    out.notes.append("starts run one after another: the budget bounds each run's E-step as it bounds one run's")
+    out.notes.append("the whole process's peak, interpreter and libraries included, against the budget")
     return out

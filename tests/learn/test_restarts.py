@@ -72,8 +72,10 @@ def test_restarts_are_reproducible_with_the_seed_and_keep_the_most_likely():
     settings = LearnSettings(use_xy=False, starts=3, seed=11)
     first, again = learn_robust(topomap, traces, settings), learn_robust(topomap, traces, settings)
     assert [r.start for r in first.starts] == [r.start for r in again.starts]
-    assert first.starts[0].start is None and len(first.starts) == 3
+    assert first.starts[0].start is None and 2 <= len(first.starts) <= 3
     best = max(first.starts, key=lambda r: r.score)
+    if len(first.starts) < 3:  # stopped early: a hypothesis confirmed the best answer
+        assert sum(dict(r.lengths) == dict(best.lengths) for r in first.starts) >= 2
     assert first.result.log_likelihood == best.log_likelihood
     assert first.result.log_likelihood == again.result.log_likelihood
     other = learn_robust(topomap, traces, LearnSettings(use_xy=False, starts=3, seed=12))
