@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from pipeline.check import CheckResult
+from pipeline.check import CheckResult, CheckSettings
 from pipeline.errors import MapError, ReportsError
 from pipeline.learn.estep import DEFAULT_MEMORY_MB, plan_e_step
 from pipeline.learn.evidence import bridged_pieces
@@ -163,7 +163,9 @@ def learn_reports(
         write_table(table, out_dir / f"{name}.parquet")
     write_table(runs_table(result, info), out_dir / "runs.parquet")
     atomic_write_text(out_dir / REPORTS_LIST, "".join(f"{p.resolve()}\n" for p in report_paths))
-    check = check_learned(result.pomdp, result.params, logs, out_dir, run_id, settings)
+    check = check_learned(
+        result.pomdp, result.params, logs, out_dir, run_id, settings, CheckSettings(budget_seconds=result.seconds)
+    )
     report_run(out_dir, result)
     # the stamp last: the directory is complete when it says this run
     write_stamp(out_dir, run_id)
