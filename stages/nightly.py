@@ -136,7 +136,7 @@ def _learn_nights(
         last, previous_dir = ledger.last_version(con, site)
         before = read_state(previous_dir / "state.json") if previous_dir else None
         rows = ledger.night_logs(con, site, night)
-        traces = night_traces([(r, p) for r, p, _ in rows])
+        traces = night_traces([(r, p) for r, p, _ in rows], settings.bridge_steps)
         if not traces:
             ledger.mark_empty(con, site, night)
             continue

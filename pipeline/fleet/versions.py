@@ -15,6 +15,7 @@ import pyarrow as pa
 from pipeline.check import CheckSettings, check_map, map_issues_table
 from pipeline.fleet.learner import NightResult
 from pipeline.fleet.state import write_state
+from pipeline.learn.evidence import bridged_pieces
 from pipeline.learn.grow_bw import LearnSettings
 from pipeline.model.params import ModelParams
 from pipeline.model.traces import Trace, read_reports
@@ -42,12 +43,13 @@ HEALTH_COLUMNS = (
 )
 
 
-def night_traces(rows: Sequence[tuple[str, str]]) -> dict[str, list[Trace]]:
-    """Each robot's usable pieces of its logs of a night, from (robot, reports table) rows."""
+def night_traces(rows: Sequence[tuple[str, str]], bridge_steps: int = LearnSettings().bridge_steps) -> dict[str, list[Trace]]:
+    """Each robot's pieces of its logs of a night, from (robot, reports table) rows, short
+    off-map stretches bridged as `growbw learn` bridges them (`pipeline.learn.evidence`)."""
     out: dict[str, list[Trace]] = {}
     for robot, reports in rows:
         for trace in read_reports(Path(reports)):
-            out.setdefault(robot, []).extend(trace.usable_pieces())
+            out.setdefault(robot, []).extend(bridged_pieces(trace, bridge_steps))
     return out
 
 
