@@ -11,7 +11,7 @@ from pipeline.check.findings import (
     one_line,
 )
 from pipeline.check.linter import (
-    MISMATCH_RATE,
+    MISMATCH_BITS,
     THRESHOLD_BITS,
     CheckSettings,
     check_map,
@@ -20,7 +20,7 @@ from pipeline.check.linter import (
 
 __all__ = [
     "KINDS",
-    "MISMATCH_RATE",
+    "MISMATCH_BITS",
     "THRESHOLD_BITS",
     "CheckResult",
     "CheckSettings",

@@ -49,6 +49,9 @@ class CheckResult:
     wall_open_rate: float
     """How often the side sensors report an opening beside the map's walls (learned)."""
     seconds: float
+    mismatch_bits: float = 0.0
+    """What the logs gain from the learned model over its definite building beyond what the
+    model's own samples gain (`map_mismatch` above `MISMATCH_BITS`), bits."""
     notes: tuple[str, ...] = field(default=())
 
     @property
@@ -108,6 +111,8 @@ def format_findings(result: CheckResult, rows: Sequence[Finding] | None = None) 
     lines.extend(result.notes)
     lines.append(
         f"log-likelihood {result.nats_per_step * 1.4427:.3f} bits/step; openings seen beside "
-        f"{100 * result.wall_open_rate:.1f} % of the map's walls; checked in {result.seconds:.1f} s"
+        f"{100 * result.wall_open_rate:.1f} % of the map's walls; the logs need the learned model "
+        f"over its definite building {result.mismatch_bits:.1f} bits beyond its own samples; "
+        f"checked in {result.seconds:.1f} s"
     )
     return "\n".join(lines)

@@ -11,8 +11,10 @@
    A corridor's `sketch_m` is a prior, not structure: its evidence is the Bayes factor of
    the learned lengths under a uniform prior against under the sketch's.
 3. Findings are the edits above the threshold, strongest first, one per place.
-4. `map_mismatch`: the side sensors report openings beside what the map says are walls at a
-   rate above `MISMATCH_RATE`, even with the best single edit (`wall_openings`).
+4. `map_mismatch`: the learned model explains the logs better than its definite building
+   (one length per corridor, actions as reliable as the factory's) by more than it explains
+   its own samples of that building so, by `MISMATCH_BITS` (`pipeline.check.fit`), with
+   the map as it is and with the best single edit.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ from pipeline.check.evidence import (
     with_side_classes,
 )
 from pipeline.check.findings import CheckResult, Finding
+from pipeline.check.fit import DEFINITE_SPREAD_M, DefiniteTest, definite_test
 from pipeline.check.votes import Votes, collect_votes
 from pipeline.errors import MapError
 from pipeline.learn.inference import model_arrays
@@ -60,13 +63,14 @@ from pipeline.model.topomap import Heading, TopoMap
 from pipeline.model.traces import Trace
 from pipeline.settings import LearnSettings
 
-__all__ = ["MISMATCH_RATE", "THRESHOLD_BITS", "CheckSettings", "check_map"]
+__all__ = ["MISMATCH_BITS", "THRESHOLD_BITS", "CheckSettings", "check_map"]
 
 THRESHOLD_BITS = 10.0
 """Evidence a finding needs; set from the false alarms on correct maps (README)."""
 
-MISMATCH_RATE = 0.035
-"""Openings reported beside walls, per reading, that no correct map leaves (README)."""
+MISMATCH_BITS = 5.0
+"""Evidence `map_mismatch` needs: what the logs gain from the learned model over its
+definite building beyond its own samples' gain; at most 0.3 bits on correct maps (README)."""
 
 
 @dataclass(frozen=True)
@@ -83,9 +87,9 @@ class CheckSettings:
     budget_seconds: float | None = None
     """Time the check may take (`growbw learn` gives it the learn's time): the shortlist
     forward-scores candidates, most voted first, within half of it, EM the rest."""
-    mismatch_rate: float = MISMATCH_RATE
-    """The learned rate of openings reported beside walls above which the map is another
-    building's (the factory model's is 0.5 %)."""
+    mismatch_bits: float = MISMATCH_BITS
+    mismatch_samples: int = 6
+    """Samples of the learned model's definite building the logs are compared with."""
 
 
 @dataclass(frozen=True)
@@ -341,6 +345,33 @@ def wall_openings(fit: Fit) -> tuple[float, float, float]:
     return n, p1, nats * BITS
 
 
+def _mismatch(
+    fit_test: DefiniteTest, base: Fit, best_fit: Fit, traces: Sequence[Trace], settings: LearnSettings,
+    s: CheckSettings,
+) -> Finding | None:
+    """`map_mismatch` when the logs need the learned model's spread lengths and unreliable
+    actions beyond its own samples by `mismatch_bits`, with the map as it is and with the
+    best single edit (a map broken at one place needs them too, until that place is fixed)."""
+    if fit_test.excess_bits < s.mismatch_bits:
+        return None
+    edited = fit_test
+    if best_fit is not base:
+        edited = definite_test(best_fit.pomdp, best_fit.params, traces, s.mismatch_samples, settings.seed)
+        if edited.excess_bits < s.mismatch_bits:
+            return None
+    steps = base.steps + base.dropped
+    return Finding(
+        "map_mismatch", "", None, fit_test.excess_bits,
+        f"the learned model explains the logs {fit_test.data_bits:.0f} bits better than its definite "
+        f"building does (one length per corridor, within {DEFINITE_SPREAD_M} m; actions as reliable as "
+        f"the factory's), its own samples of that building {fit_test.data_bits - fit_test.excess_bits:.0f} "
+        f"bits ({edited.excess_bits:.0f} bits beyond them with the best single edit; {base.dropped} of "
+        f"{steps} steps no state explains): no alignment of the logs with this map explains them as "
+        "well as the model explains its own samples",
+        "check that this is the map of the building (and floor) the logs were recorded in",
+    )
+
+
 def _distinct(findings: Sequence[Finding]) -> list[Finding]:
     """Strongest first; a finding whose sites a stronger one already explains is dropped."""
     out: list[Finding] = []
@@ -394,19 +425,10 @@ def check_map(
     ranked = _distinct(scored)
     findings = [f for f in ranked if f.evidence_bits >= s.threshold_bits]
 
-    steps = base.steps + base.dropped
-    readings, rate, mismatch_bits = wall_openings(base)
-    _, best_rate, best_bits = wall_openings(best_fit)
-    notes: list[str] = []
-    if best_rate > s.mismatch_rate and best_bits >= s.threshold_bits:
-        mismatch = Finding(
-            "map_mismatch", "", None, mismatch_bits,
-            f"the side sensors report an opening beside {100 * rate:.1f} % of the walls the map "
-            f"has ({readings:.0f} readings; {100 * best_rate:.1f} % with the best single edit; "
-            f"{base.dropped} of {steps} steps no state explains): no alignment of the logs with "
-            "this map explains where they see openings",
-            "check that this is the map of the building (and floor) the logs were recorded in",
-        )
+    _, rate, _ = wall_openings(base)
+    fit_test = definite_test(base.pomdp, base.params, traces, s.mismatch_samples, settings.seed)
+    mismatch = _mismatch(fit_test, base, best_fit, traces, settings, s)
+    if mismatch is not None:
         findings = [mismatch]
     unused = tuple(
         name for k, name in enumerate(topomap.corridors) if votes.corridor_steps[k] < 1.0
@@ -418,8 +440,8 @@ def check_map(
         threshold_bits=s.threshold_bits,
         nats_per_step=base.nats_per_step,
         wall_open_rate=rate,
+        mismatch_bits=fit_test.excess_bits,
         seconds=time.perf_counter() - started,
-        notes=tuple(notes),
     )
 
 

@@ -108,20 +108,6 @@ def test_length_conflict_with_a_sketch(traces) -> None:
     assert [(f.kind, f.place) for f in check.findings][:1] == [("length_conflict", "bc")]
 
 
-def test_map_mismatch() -> None:
-    """The example hallway's traces (16 doors and junctions along 50 m) against this building's map."""
-    from pipeline.model.truth import load_truth
-    from tests.helpers import EXAMPLES
-
-    hallway = load_map(EXAMPLES / "hallway" / "map.yaml")
-    truth = load_truth(EXAMPLES / "hallway" / "truth.csv", hallway)
-    rng = np.random.default_rng(SEED)
-    logs = [s.trace for s in sample_traces(hallway, dict(truth), rng, n_traces=1, coverage=1)]
-    check = _check(BUILDING, logs)
-    assert [f.kind for f in check.findings] == ["map_mismatch"]
-    assert check.findings[0].place == "" and check.findings[0].heading is None
-
-
 def test_edits_keep_the_map_valid() -> None:
     topomap = _map(BUILDING)
     fewer = edited_map(topomap, [RemoveCorridor("bs")])

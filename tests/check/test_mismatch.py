@@ -1,0 +1,111 @@
+"""map_mismatch: the logs against the learned model's definite building, calibrated by the
+model's own samples of the logs' actions (pipeline.check.fit)."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from pipeline.check import MISMATCH_BITS, check_map
+from pipeline.check.fit import DEFINITE_SPREAD_M, definite_model, definite_test, sample_like
+from pipeline.learn.grow_bw import learn
+from pipeline.learn.inference import model_arrays, unexplained_steps
+from pipeline.model.params import ModelParams, factory_actuator_model, factory_sensor_model
+from pipeline.model.topomap import load_map, parse_map
+from pipeline.model.traces import NO_READING, Trace
+from pipeline.model.truth import load_truth
+from pipeline.settings import LearnSettings
+from pipeline.sim.sampling import sample_traces, true_model
+from tests.helpers import EXAMPLES
+
+SEED = 7
+TRUTH = {"ab": 4, "bc": 5, "cd": 3, "bs": 3}
+BUILDING = {
+    "name": "test",
+    "nodes": {"A": {}, "B": {"openings": ["N"]}, "C": {}, "D": {"openings": ["E"]}, "S": {}},
+    "corridors": {
+        "ab": {"from": "A", "to": "B", "heading": "E"},
+        "bc": {"from": "B", "to": "C", "heading": "E"},
+        "cd": {"from": "C", "to": "D", "heading": "N"},
+        "bs": {"from": "B", "to": "S", "heading": "S"},
+    },
+}
+SETTINGS = LearnSettings(seed=SEED, workers=1, iterations=30)
+
+
+def _building():
+    return parse_map(copy.deepcopy(BUILDING), source="test.yaml")
+
+
+def _own_traces(seed: int = SEED) -> list[Trace]:
+    rng = np.random.default_rng(seed)
+    return [s.trace for s in sample_traces(_building(), TRUTH, rng, n_traces=2, coverage=8)]
+
+
+def _example_traces(name: str, seed: int = SEED) -> list[Trace]:
+    topomap = load_map(EXAMPLES / name / "map.yaml")
+    truth = load_truth(EXAMPLES / name / "truth.csv", topomap)
+    rng = np.random.default_rng(seed)
+    return [s.trace for s in sample_traces(topomap, dict(truth), rng, n_traces=1, coverage=1)]
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_samples_do_what_the_robot_did(seed: int) -> None:
+    """Each sample has the log's actions, every step doable and explained by the model, and
+    a silent sensor wherever the log's was."""
+    pomdp, params = true_model(_building(), TRUTH)
+    log = _own_traces(seed)[0]
+    reports = log.reports.copy()
+    reports[:: 5, 1] = NO_READING
+    log = Trace(log.name, log.actions, reports)
+    arrays = model_arrays(pomdp, params)
+    samples = sample_like(arrays, [log], 3, np.random.default_rng(seed))
+    assert len(samples) == 3
+    for (sample,) in samples:
+        assert np.array_equal(sample.actions, log.actions)
+        assert np.array_equal(sample.reports == NO_READING, reports == NO_READING)
+        assert unexplained_steps(arrays, sample) == (0, 1)
+    assert not np.array_equal(samples[0][0].reports, samples[1][0].reports)
+
+
+def test_definite_model_keeps_the_likely_lengths_and_reliable_actions() -> None:
+    pomdp, _ = true_model(_building(), TRUTH)
+    rng = np.random.default_rng(SEED)
+    lengths = {g: rng.dirichlet(np.ones(12)) for g in ("ab", "bc", "cd", "bs")}
+    sloppy = np.array([[0.8, 0.1, 0.05, 0.05], [0.025, 0.005, 0.01, 0.96], [0.3, 0.6, 0.05, 0.05]])
+    definite = definite_model(ModelParams(lengths=lengths, sensor=factory_sensor_model(), actuator=sloppy))
+    for group, pmf in lengths.items():
+        near = np.abs(np.arange(12) - int(np.argmax(pmf))) <= DEFINITE_SPREAD_M
+        assert definite.lengths[group].sum() == pytest.approx(1.0)
+        assert np.all(definite.lengths[group][~near] == 0)
+        assert np.allclose(definite.lengths[group][near], pmf[near] / pmf[near].sum())
+    factory = factory_actuator_model()
+    assert np.allclose(definite.actuator[[0, 2]], factory[[0, 2]])  # made as reliable as the factory's
+    assert np.allclose(definite.actuator[1], sloppy[1])  # already as reliable: kept
+
+
+def test_the_true_model_needs_nothing_beyond_its_samples() -> None:
+    traces = _own_traces()
+    pomdp, params = true_model(_building(), TRUTH)
+    assert abs(definite_test(pomdp, params, traces).excess_bits) < 1.0
+
+
+def test_a_correct_map_is_no_mismatch() -> None:
+    traces = _own_traces()
+    result = learn(_building(), traces, SETTINGS)
+    check = check_map(result.pomdp, result.params, traces, SETTINGS)
+    assert check.mismatch_bits < MISMATCH_BITS
+    assert "map_mismatch" not in [f.kind for f in check.findings]
+
+
+@pytest.mark.parametrize("other", ["hospital", "koenig96", "square"])
+def test_another_buildings_log_is_a_map_mismatch(other: str) -> None:
+    """A log of an example building against the small test building's map."""
+    logs = _example_traces(other)
+    result = learn(_building(), logs, SETTINGS)
+    check = check_map(result.pomdp, result.params, logs, SETTINGS)
+    assert [f.kind for f in check.findings] == ["map_mismatch"]
+    top = check.findings[0]
+    assert top.place == "" and top.heading is None and top.evidence_bits >= MISMATCH_BITS
