@@ -89,6 +89,8 @@ class CheckSettings:
     forward-scores candidates, most voted first, within half of it, EM the rest."""
     mismatch_bits: float = MISMATCH_BITS
     mismatch_samples: int = 6
+    mismatch_edits: int = 3
+    """The best single edits each of which must leave the mismatch standing."""
     """Samples of the learned model's definite building the logs are compared with."""
 
 
@@ -346,18 +348,19 @@ def wall_openings(fit: Fit) -> tuple[float, float, float]:
 
 
 def _mismatch(
-    fit_test: DefiniteTest, base: Fit, best_fit: Fit, traces: Sequence[Trace], settings: LearnSettings,
-    s: CheckSettings,
+    fit_test: DefiniteTest, base: Fit, edited: Sequence[Fit], traces: Sequence[Trace],
+    settings: LearnSettings, s: CheckSettings,
 ) -> Finding | None:
     """`map_mismatch` when the logs need the learned model's spread lengths and unreliable
-    actions beyond its own samples by `mismatch_bits`, with the map as it is and with the
-    best single edit (a map broken at one place needs them too, until that place is fixed)."""
+    actions beyond its own samples by `mismatch_bits`, with the map as it is and with each
+    of the `mismatch_edits` best single edits (a map broken at one place needs them too,
+    until that place is fixed)."""
     if fit_test.excess_bits < s.mismatch_bits:
         return None
-    edited = fit_test
-    if best_fit is not base:
-        edited = definite_test(best_fit.pomdp, best_fit.params, traces, s.mismatch_samples, settings.seed)
-        if edited.excess_bits < s.mismatch_bits:
+    least = math.inf
+    for fit in sorted(edited, key=lambda f: -f.score)[: s.mismatch_edits]:
+        least = min(least, definite_test(fit.pomdp, fit.params, traces, s.mismatch_samples, settings.seed).excess_bits)
+        if least < s.mismatch_bits:
             return None
     steps = base.steps + base.dropped
     return Finding(
@@ -365,9 +368,9 @@ def _mismatch(
         f"the learned model explains the logs {fit_test.data_bits:.0f} bits better than its definite "
         f"building does (one length per corridor, within {DEFINITE_SPREAD_M} m; actions as reliable as "
         f"the factory's), its own samples of that building {fit_test.data_bits - fit_test.excess_bits:.0f} "
-        f"bits ({edited.excess_bits:.0f} bits beyond them with the best single edit; {base.dropped} of "
-        f"{steps} steps no state explains): no alignment of the logs with this map explains them as "
-        "well as the model explains its own samples",
+        f"bits (" + (f"at least {least:.0f} bits beyond them with each of the best {s.mismatch_edits} single "
+        f"edits; " if edited else "") + f"{base.dropped} of {steps} steps no state explains): no alignment "
+        "of the logs with this map explains them as well as the model explains its own samples",
         "check that this is the map of the building (and floor) the logs were recorded in",
     )
 
@@ -410,7 +413,7 @@ def check_map(
         base, traces, settings, s, deadline,
     )
     scored: list[Finding] = []
-    best_fit = base
+    fits: list[Fit] = []
     for k, candidate in enumerate(candidates):
         if s.budget_seconds is not None and k >= 3 and time.perf_counter() > started + 0.9 * s.budget_seconds:
             break
@@ -419,15 +422,14 @@ def check_map(
             continue
         finding, fit = got
         scored.append(finding)
-        if fit.score > best_fit.score:
-            best_fit = fit
+        fits.append(fit)
     scored += _sketch_findings(base, settings)
     ranked = _distinct(scored)
     findings = [f for f in ranked if f.evidence_bits >= s.threshold_bits]
 
     _, rate, _ = wall_openings(base)
     fit_test = definite_test(base.pomdp, base.params, traces, s.mismatch_samples, settings.seed)
-    mismatch = _mismatch(fit_test, base, best_fit, traces, settings, s)
+    mismatch = _mismatch(fit_test, base, fits, traces, settings, s)
     if mismatch is not None:
         findings = [mismatch]
     unused = tuple(
