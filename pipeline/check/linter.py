@@ -429,7 +429,8 @@ def check_map(
 
     _, rate, _ = wall_openings(base)
     fit_test = definite_test(base.pomdp, base.params, traces, s.mismatch_samples, settings.seed)
-    mismatch = _mismatch(fit_test, base, fits, traces, settings, s)
+    late = s.budget_seconds is not None and time.perf_counter() > started + 0.9 * s.budget_seconds
+    mismatch = _mismatch(fit_test, base, fits, traces, settings, replace(s, mismatch_edits=1) if late else s)
     if mismatch is not None:
         findings = [mismatch]
     unused = tuple(
