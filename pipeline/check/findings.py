@@ -111,8 +111,8 @@ def format_findings(result: CheckResult, rows: Sequence[Finding] | None = None) 
     lines.extend(result.notes)
     lines.append(
         f"log-likelihood {result.nats_per_step * 1.4427:.3f} bits/step; openings seen beside "
-        f"{100 * result.wall_open_rate:.1f} % of the map's walls; the logs need the learned model "
-        f"over its definite building {result.mismatch_bits:.1f} bits beyond its own samples; "
+        f"{100 * result.wall_open_rate:.1f} % of the map's walls; the logs need spread lengths and "
+        f"unreliable actions {result.mismatch_bits:.1f} bits more than the model's own samples do; "
         f"checked in {result.seconds:.1f} s"
     )
     return "\n".join(lines)

@@ -330,9 +330,9 @@ def _shortlist(
 def wall_openings(fit: Fit) -> tuple[float, float, float]:
     """How often the side sensors report an opening beside what the map says is a wall:
     (expected readings beside walls, the learned rate, the evidence in bits that the rate
-    is above the factory model's). A map of another building leaves the learner no way to
-    explain the logs' openings but as sensor noise beside its walls; one missing door
-    barely moves the rate."""
+    is above the factory model's). Information only: it no longer decides `map_mismatch`,
+    because a real building's unmapped doors raise it as much as another building's map
+    does (the ACES log: 11.3 % on its own map, 11.0 % on the hospital's)."""
     wall, opening = int(SensorClass.WALL), [int(Report.SMALL), int(Report.MEDIUM), int(Report.LARGE)]
     counts = fit.sensor_counts[[int(Sensor.LEFT), int(Sensor.RIGHT)], wall, :]
     n = float(counts.sum())

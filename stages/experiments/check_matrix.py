@@ -238,6 +238,7 @@ def format_table(rows: list[CheckRow]) -> str:
     lines.append(f"all broken: place in top 2 {_pct([r.place_in_top2 for r in all_broken])} (target 90 %), "
                  f"kind at rank 1 {_pct([r.kind_at_rank1 for r in all_broken])} (target 80 %)")
     lines.append(f"correct maps: no finding {_pct([r.findings == 0 for r in clean])} (target 95 %)")
+    lines.append(f"broken maps called map_mismatch (hiding the error): {_pct([r.top_kind == 'map_mismatch' for r in all_broken])}")
     if other:
         lines.append(f"another building's map: map_mismatch first {_pct([r.kind_at_rank1 for r in other])}")
     fixed = [r for r in all_broken if r.fixed_findings >= 0]
