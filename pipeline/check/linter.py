@@ -184,19 +184,27 @@ def _reheadings(topomap: TopoMap, node: str, side: Heading) -> list[tuple[Headin
 
 
 def _bound_candidates(fit: Fit, settings: LearnSettings) -> list[_Candidate]:
-    """A hard bound the learned lengths pile up against."""
+    """A hard bound the learned lengths pile up against; and, once per length group, a hard
+    max_m they stay below (a learner held below the true length may settle on a shorter one
+    and explain the longer passes by stalls, so that nothing presses on the bound)."""
     out = []
     topomap, pomdp = fit.pomdp.topomap, fit.pomdp
+    below: set[str] = set()
     for name, c in topomap.corridors.items():
         group = topomap.group_of(name)
         b = pomdp.bounds[group.name]
         pmf = np.asarray(fit.params.lengths[group.name], dtype=float)
-        if c.max_m is not None and not b.open_ended and b.lmax == c.max_m and pmf[-1] > 0.3:
+        if c.max_m is not None and not b.open_ended and b.lmax == c.max_m:
+            pressed = pmf[-1] > 0.3
+            if not pressed and group.name in below:
+                continue
+            below.add(group.name)
             new = LengthBounds(b.lmin, min(settings.cap_m, b.lmax + 12), open_ended=True)
             out.append(_Candidate(
-                "length_conflict", name, None, RelaxBounds(name, "max_m"), 100.0 + float(pmf[-1]),
-                f"the learned length of {name} presses against its max_m {c.max_m} "
-                f"(p = {pmf[-1]:.2f} at the bound)", frozenset({(name, "max_m")}), relaxed={name: new}))
+                "length_conflict", name, None, RelaxBounds(name, "max_m"), (100.0 if pressed else 0.0) + float(pmf[-1]),
+                f"the learned length of {name} " + ("presses against" if pressed else "is held by")
+                + f" its max_m {c.max_m} (p = {pmf[-1]:.2f} at the bound)",
+                frozenset({(name, "max_m")}), relaxed={name: new}))
         if c.min_m is not None and b.lmin == c.min_m and pmf[0] > 0.3 and c.min_m > settings.min_m:
             new = LengthBounds(settings.min_m, b.lmax, b.open_ended)
             out.append(_Candidate(
