@@ -11,8 +11,10 @@
    A corridor's `sketch_m` is a prior, not structure: its evidence is the Bayes factor of
    the learned lengths under a uniform prior against under the sketch's.
 3. Findings are the edits above the threshold, strongest first, one per place.
-4. `map_mismatch`: the side sensors report openings beside what the map says are walls at a
-   rate above `MISMATCH_RATE`, even with the best single edit (`wall_openings`).
+4. `map_mismatch`: the learned model explains the logs better than its definite building
+   (one length per corridor, actions as reliable as the factory's) by more than it explains
+   its own samples of that building so, by `MISMATCH_BITS` (`pipeline.check.fit`), with
+   the map as it is and with the best single edit.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ from pipeline.check.evidence import (
     with_side_classes,
 )
 from pipeline.check.findings import CheckResult, Finding
+from pipeline.check.fit import DEFINITE_SPREAD_M, DefiniteTest, definite_test
 from pipeline.check.votes import Votes, collect_votes
 from pipeline.errors import MapError
 from pipeline.learn.inference import model_arrays
@@ -60,13 +63,14 @@ from pipeline.model.topomap import Heading, TopoMap
 from pipeline.model.traces import Trace
 from pipeline.settings import LearnSettings
 
-__all__ = ["MISMATCH_RATE", "THRESHOLD_BITS", "CheckSettings", "check_map"]
+__all__ = ["MISMATCH_BITS", "THRESHOLD_BITS", "CheckSettings", "check_map"]
 
 THRESHOLD_BITS = 10.0
 """Evidence a finding needs; set from the false alarms on correct maps (README)."""
 
-MISMATCH_RATE = 0.035
-"""Openings reported beside walls, per reading, that no correct map leaves (README)."""
+MISMATCH_BITS = 5.0
+"""Evidence `map_mismatch` needs: what the logs gain from the learned model over its
+definite building beyond its own samples' gain; at most 0.3 bits on correct maps (README)."""
 
 
 @dataclass(frozen=True)
@@ -83,9 +87,11 @@ class CheckSettings:
     budget_seconds: float | None = None
     """Time the check may take (`growbw learn` gives it the learn's time): the shortlist
     forward-scores candidates, most voted first, within half of it, EM the rest."""
-    mismatch_rate: float = MISMATCH_RATE
-    """The learned rate of openings reported beside walls above which the map is another
-    building's (the factory model's is 0.5 %)."""
+    mismatch_bits: float = MISMATCH_BITS
+    mismatch_samples: int = 6
+    mismatch_edits: int = 3
+    """The best single edits each of which must leave the mismatch standing."""
+    """Samples of the learned model's definite building the logs are compared with."""
 
 
 @dataclass(frozen=True)
@@ -178,19 +184,27 @@ def _reheadings(topomap: TopoMap, node: str, side: Heading) -> list[tuple[Headin
 
 
 def _bound_candidates(fit: Fit, settings: LearnSettings) -> list[_Candidate]:
-    """A hard bound the learned lengths pile up against."""
+    """A hard bound the learned lengths pile up against; and, once per length group, a hard
+    max_m they stay below (a learner held below the true length may settle on a shorter one
+    and explain the longer passes by stalls, so that nothing presses on the bound)."""
     out = []
     topomap, pomdp = fit.pomdp.topomap, fit.pomdp
+    below: set[str] = set()
     for name, c in topomap.corridors.items():
         group = topomap.group_of(name)
         b = pomdp.bounds[group.name]
         pmf = np.asarray(fit.params.lengths[group.name], dtype=float)
-        if c.max_m is not None and not b.open_ended and b.lmax == c.max_m and pmf[-1] > 0.3:
+        if c.max_m is not None and not b.open_ended and b.lmax == c.max_m:
+            pressed = pmf[-1] > 0.3
+            if not pressed and group.name in below:
+                continue
+            below.add(group.name)
             new = LengthBounds(b.lmin, min(settings.cap_m, b.lmax + 12), open_ended=True)
             out.append(_Candidate(
-                "length_conflict", name, None, RelaxBounds(name, "max_m"), 100.0 + float(pmf[-1]),
-                f"the learned length of {name} presses against its max_m {c.max_m} "
-                f"(p = {pmf[-1]:.2f} at the bound)", frozenset({(name, "max_m")}), relaxed={name: new}))
+                "length_conflict", name, None, RelaxBounds(name, "max_m"), (100.0 if pressed else 0.0) + float(pmf[-1]),
+                f"the learned length of {name} " + ("presses against" if pressed else "is held by")
+                + f" its max_m {c.max_m} (p = {pmf[-1]:.2f} at the bound)",
+                frozenset({(name, "max_m")}), relaxed={name: new}))
         if c.min_m is not None and b.lmin == c.min_m and pmf[0] > 0.3 and c.min_m > settings.min_m:
             new = LengthBounds(settings.min_m, b.lmax, b.open_ended)
             out.append(_Candidate(
@@ -324,9 +338,9 @@ def _shortlist(
 def wall_openings(fit: Fit) -> tuple[float, float, float]:
     """How often the side sensors report an opening beside what the map says is a wall:
     (expected readings beside walls, the learned rate, the evidence in bits that the rate
-    is above the factory model's). A map of another building leaves the learner no way to
-    explain the logs' openings but as sensor noise beside its walls; one missing door
-    barely moves the rate."""
+    is above the factory model's). Information only: it no longer decides `map_mismatch`,
+    because a real building's unmapped doors raise it as much as another building's map
+    does (the ACES log: 11.3 % on its own map, 11.0 % on the hospital's)."""
     wall, opening = int(SensorClass.WALL), [int(Report.SMALL), int(Report.MEDIUM), int(Report.LARGE)]
     counts = fit.sensor_counts[[int(Sensor.LEFT), int(Sensor.RIGHT)], wall, :]
     n = float(counts.sum())
@@ -339,6 +353,34 @@ def wall_openings(fit: Fit) -> tuple[float, float, float]:
         return n, p1, 0.0
     nats = k * math.log(p1 / p0) + (n - k) * math.log((1 - p1) / (1 - p0))
     return n, p1, nats * BITS
+
+
+def _mismatch(
+    fit_test: DefiniteTest, base: Fit, edited: Sequence[Fit], traces: Sequence[Trace],
+    settings: LearnSettings, s: CheckSettings,
+) -> Finding | None:
+    """`map_mismatch` when the logs need the learned model's spread lengths and unreliable
+    actions beyond its own samples by `mismatch_bits`, with the map as it is and with each
+    of the `mismatch_edits` best single edits (a map broken at one place needs them too,
+    until that place is fixed)."""
+    if fit_test.excess_bits < s.mismatch_bits:
+        return None
+    least = math.inf
+    for fit in sorted(edited, key=lambda f: -f.score)[: s.mismatch_edits]:
+        least = min(least, definite_test(fit.pomdp, fit.params, traces, s.mismatch_samples, settings.seed).excess_bits)
+        if least < s.mismatch_bits:
+            return None
+    steps = base.steps + base.dropped
+    return Finding(
+        "map_mismatch", "", None, fit_test.excess_bits,
+        f"the learned model explains the logs {fit_test.data_bits:.0f} bits better than its definite "
+        f"building does (one length per corridor, within {DEFINITE_SPREAD_M} m; actions as reliable as "
+        f"the factory's), its own samples of that building {fit_test.data_bits - fit_test.excess_bits:.0f} "
+        f"bits (" + (f"at least {least:.0f} bits beyond them with each of the best {s.mismatch_edits} single "
+        f"edits; " if edited else "") + f"{base.dropped} of {steps} steps no state explains): no alignment "
+        "of the logs with this map explains them as well as the model explains its own samples",
+        "check that this is the map of the building (and floor) the logs were recorded in",
+    )
 
 
 def _distinct(findings: Sequence[Finding]) -> list[Finding]:
@@ -379,7 +421,7 @@ def check_map(
         base, traces, settings, s, deadline,
     )
     scored: list[Finding] = []
-    best_fit = base
+    fits: list[Fit] = []
     for k, candidate in enumerate(candidates):
         if s.budget_seconds is not None and k >= 3 and time.perf_counter() > started + 0.9 * s.budget_seconds:
             break
@@ -388,25 +430,16 @@ def check_map(
             continue
         finding, fit = got
         scored.append(finding)
-        if fit.score > best_fit.score:
-            best_fit = fit
+        fits.append(fit)
     scored += _sketch_findings(base, settings)
     ranked = _distinct(scored)
     findings = [f for f in ranked if f.evidence_bits >= s.threshold_bits]
 
-    steps = base.steps + base.dropped
-    readings, rate, mismatch_bits = wall_openings(base)
-    _, best_rate, best_bits = wall_openings(best_fit)
-    notes: list[str] = []
-    if best_rate > s.mismatch_rate and best_bits >= s.threshold_bits:
-        mismatch = Finding(
-            "map_mismatch", "", None, mismatch_bits,
-            f"the side sensors report an opening beside {100 * rate:.1f} % of the walls the map "
-            f"has ({readings:.0f} readings; {100 * best_rate:.1f} % with the best single edit; "
-            f"{base.dropped} of {steps} steps no state explains): no alignment of the logs with "
-            "this map explains where they see openings",
-            "check that this is the map of the building (and floor) the logs were recorded in",
-        )
+    _, rate, _ = wall_openings(base)
+    fit_test = definite_test(base.pomdp, base.params, traces, s.mismatch_samples, settings.seed)
+    late = s.budget_seconds is not None and time.perf_counter() > started + 0.9 * s.budget_seconds
+    mismatch = _mismatch(fit_test, base, fits, traces, settings, replace(s, mismatch_edits=1) if late else s)
+    if mismatch is not None:
         findings = [mismatch]
     unused = tuple(
         name for k, name in enumerate(topomap.corridors) if votes.corridor_steps[k] < 1.0
@@ -418,8 +451,8 @@ def check_map(
         threshold_bits=s.threshold_bits,
         nats_per_step=base.nats_per_step,
         wall_open_rate=rate,
+        mismatch_bits=fit_test.excess_bits,
         seconds=time.perf_counter() - started,
-        notes=tuple(notes),
     )
 
 
