@@ -33,6 +33,8 @@ class NumericPasses:
     segment_motion: Callable[[Odometry, GridTrack | None, DiscretiseSettings], Motion]
     wall_distances: Callable[[Odometry, Motion, Iterable[RayBatch], DiscretiseSettings], np.ndarray]
     accumulate_evidence: Callable[[Odometry, Motion, RayBatch, Evidence], None]
+    make_reports: Callable[[Motion, Evidence], DiscreteReports] = make_reports
+    """Each step's reports from the evidence (compiled loops; the reference's in Python)."""
 
 
 def _compiled_scan_features(rays: RayBatch, settings: DiscretiseSettings) -> tuple[Observations, Observations]:
@@ -94,4 +96,4 @@ def discretise(
         evidence.wall_m = passes.wall_distances(odometry, motion, batches(), settings)
         for rays in batches():
             passes.accumulate_evidence(odometry, motion, rays, evidence)
-    return replace(make_reports(motion, evidence), odometry_scale=scale)
+    return replace(passes.make_reports(motion, evidence), odometry_scale=scale)

@@ -4,8 +4,9 @@ This is the implementation the compiled kernels (`kernels`) replaced, kept as it
 oracle the kernels are checked against (tests/discretise/test_reference.py: identical
 reports on every building, sensor and container) and the baseline of the discretise
 benchmark. Only the numeric work lives here; the decisions (`odometry_scale`,
-`odometry_grid`, `front_codes`, `make_reports`) are shared with the compiled passes, so a
-change to how evidence becomes reports applies to both.
+`odometry_grid`, `front_codes`, the turns' corners, the openings' sizes) are shared with
+the compiled passes, so a change to how evidence becomes reports applies to both; the
+per-step loops of the reports are `reports.make_reports_loops`, in Python.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from pipeline.discretise.front import AHEAD_RAD, FRONT_HALF_M, front_bins, front
 from pipeline.discretise.grid import GridTrack, Observations
 from pipeline.discretise.motion import QUARTER, _motion, _snap
 from pipeline.discretise.records import DiscreteReports, Motion, Odometry, RayBatch
+from pipeline.discretise.reports import make_reports_loops
 from pipeline.discretise.settings import DiscretiseSettings
 from pipeline.model.params import Action
 from pipeline.model.traces import NO_READING
@@ -342,6 +344,7 @@ REFERENCE = NumericPasses(
     segment_motion=segment_motion,
     wall_distances=wall_distances,
     accumulate_evidence=accumulate_evidence,
+    make_reports=make_reports_loops,
 )
 """Today's numpy passes, for `discretise(..., passes=REFERENCE)`."""
 

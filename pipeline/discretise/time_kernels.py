@@ -9,7 +9,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["grid_low_pass", "integrate_motion", "ring_rounds"]
+__all__ = ["grid_low_pass", "integrate_motion", "open_area_steps", "ring_rounds", "side_wall_codes"]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -127,4 +127,77 @@ def ring_rounds(sensor: np.ndarray, n_sensors: int) -> np.ndarray:
         members[n_members] = key
         n_members += 1
         out[i] = round_id
+    return out
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def side_wall_codes(
+    open_count: np.ndarray,
+    closed_count: np.ndarray,
+    offset: np.ndarray,
+    n_bins: np.ndarray,
+    s_lo: np.ndarray,
+    step_segment: np.ndarray,
+    step_s: np.ndarray,
+    step_m: float,
+    bin_m: float,
+    wall_fraction: float,
+    wall: int,
+    nothing: int,
+    out: np.ndarray,
+) -> None:
+    """One side's wall or nothing per step, from its segment's bins over the step's metre:
+    where at least 30 % of them were observed, `wall` if at least `wall_fraction` of those
+    saw more closed than open rays (see `reports.make_reports`); `out` is left elsewhere."""
+    for i in range(len(step_s)):
+        seg = step_segment[i]
+        lo, n, s0, s = offset[seg], n_bins[seg], s_lo[seg], step_s[i]
+        a = max(int(math.floor((s - 0.5 * step_m - s0) / bin_m)), 0)
+        b = min(max(int(math.ceil((s + 0.5 * step_m - s0) / bin_m)), 0), n)
+        if b <= a:
+            continue
+        observed, closed = 0, 0
+        for j in range(lo + a, lo + b):
+            if open_count[j] + closed_count[j] > 0:
+                observed += 1
+                if closed_count[j] > open_count[j]:
+                    closed += 1
+        if observed / (b - a) < 0.3:
+            continue
+        out[i] = wall if closed / observed >= wall_fraction else nothing
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def open_area_steps(
+    open_count: np.ndarray,
+    closed_count: np.ndarray,
+    offset: np.ndarray,
+    n_bins: np.ndarray,
+    s_lo: np.ndarray,
+    wall_m: np.ndarray,
+    step_forward: np.ndarray,
+    step_segment: np.ndarray,
+    step_s: np.ndarray,
+    bin_m: float,
+    open_area_m: float,
+) -> np.ndarray:
+    """Per forward step, whether both sides look like an open area within a metre of it:
+    open and never closed, or walls beyond `open_area_m` (see `reports._usable`)."""
+    out = np.zeros(len(step_s), dtype=np.bool_)
+    for i in range(len(step_s)):
+        if not step_forward[i]:
+            continue
+        seg = step_segment[i]
+        lo, n, s0, s = offset[seg], n_bins[seg], s_lo[seg], step_s[i]
+        a = max(int((s - 1.0 - s0) / bin_m), 0)
+        b = min(int((s + 1.0 - s0) / bin_m), n)
+        both = True
+        for side in range(2):
+            closed_sum, open_sum = 0.0, 0.0
+            for j in range(lo + a, lo + b):
+                closed_sum += closed_count[side, j]
+                open_sum += open_count[side, j]
+            if not ((closed_sum <= 0 and open_sum > 0) or wall_m[seg, side] >= open_area_m):
+                both = False
+        out[i] = both
     return out

@@ -55,7 +55,7 @@ def _reports(name: str, log: Path, workdir: Path) -> Path:
     from stages.ingest import ingest_log  # noqa: PLC0415
 
     ingested = ingest_log(log, workdir / f"robust-{name}")
-    assert ingested.directory is not None, ingested.error
+    assert ingested.directory is not None and ingested.log_id is not None, ingested.error
     return discretise_if_needed(ingested.directory, ingested.log_id)
 
 
