@@ -107,7 +107,7 @@ def test_a_failing_benchmark_is_reported_and_the_others_run(tmp_path: Path) -> N
 def test_registry_runs_every_benchmark_by_name() -> None:
     assert list(BENCHMARKS) == [
         "estep-floor", "hmmlearn", "memory", "grow-vs-bw", "ingest", "linear", "fleet",
-        "discretise", "learn-day", "nightly-spread",
+        "discretise", "learn-day", "nightly-spread", "robust",
     ]
     assert BENCHMARKS["linear"] is linear_cost
 
