@@ -8,8 +8,9 @@ on the odometer (`Trace.odometer_m`) between where the robot was at the centres 
 nodes, placed by the best evidence each visit has:
 
 - a turn at the node: the robot turns where the corridors cross (`TURN_SD_M`);
-- else the middle of a side opening seen at the visit: the crossing corridor's mouth
-  (`OPENING_SD_M`);
+- else the middle of the corridor-sized side opening nearest the visit, within
+  `MOUTH_SEARCH_M` (the route may put the node a metre off): the crossing corridor's
+  mouth (`OPENING_SD_M`);
 - else the step that reached the node: somewhere in its metre (`STEP_SD_M`, a uniform
   metre's spread).
 
