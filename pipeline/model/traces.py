@@ -173,6 +173,16 @@ class _Columns(NamedTuple):
     opening_m: np.ndarray
 
 
+def _metres(table: pa.Table, name: str, source: str) -> np.ndarray:
+    """An optional column of metres as floats, NaN for nulls (all NaN where it is absent)."""
+    if name not in table.column_names:
+        return np.full(table.num_rows, np.nan)
+    column = table[name]
+    if not (pa.types.is_floating(column.type) or pa.types.is_integer(column.type) or pa.types.is_null(column.type)):
+        raise ReportsError(f"{source}: column {name}: {column.type} is not metres (a number per step)")
+    return pc.fill_null(pc.cast(column, pa.float64()), np.nan).to_numpy(zero_copy_only=False)
+
+
 def _split_by_log(table: pa.Table, source: str) -> dict[str, _Columns]:
     """A reports table's rows as integer codes, per log_id (rows in table order)."""
     actions = _codes(table["action"], _ACTION_CODES, source, "action")
@@ -186,12 +196,7 @@ def _split_by_log(table: pa.Table, source: str) -> dict[str, _Columns]:
         if "usable" in table.column_names
         else np.ones(table.num_rows, dtype=bool)
     )
-    distances = [
-        table[name].to_numpy(zero_copy_only=False).astype(float)
-        if name in table.column_names
-        else np.full(table.num_rows, np.nan)
-        for name in OPTIONAL_COLUMNS[1:]
-    ]
+    distances = [_metres(table, name, source) for name in OPTIONAL_COLUMNS[1:]]
     names = pc.unique(table["log_id"])
     which = pc.index_in(table["log_id"], value_set=names).to_numpy(zero_copy_only=False)
     order = np.argsort(which, kind="stable")  # each log's rows together, in table order
