@@ -197,9 +197,10 @@ def ray_batches(log_dir: Path, reference: bool = False) -> Callable[[], Iterator
     return stream
 
 
-REPORTS_FORMAT = 2
+REPORTS_FORMAT = 3
 """Bumped when the reports table's columns change (2: `odometer_m` with the turns at their
-corners, and `opening_m`), so that tables made before are made again."""
+corners, and `opening_m`; 3: `opening_m` for corridor-sized openings only), so that tables
+made before are made again."""
 
 
 def _stamp(settings: DiscretiseSettings) -> bytes:

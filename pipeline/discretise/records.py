@@ -170,8 +170,9 @@ class DiscreteReports:
     """Per step, calibrated metres driven along the corridors' axes since the log's start
     (at a turn: where the robot turned)."""
     opening_m: np.ndarray | None = None
-    """Per step, the odometer at the middle of the widest side opening its reports attach
-    to it; NaN where none (`pipeline.results.fine_lengths` places nodes by it)."""
+    """Per step, the odometer at the middle of the widest side opening wider than a door
+    (a corridor's mouth) attached to it; NaN where none (`pipeline.results.fine_lengths`
+    places nodes by it)."""
 
     def __len__(self) -> int:
         return len(self.t_ns)

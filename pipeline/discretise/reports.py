@@ -95,7 +95,8 @@ def _attach_openings(
     reports: np.ndarray, widest: np.ndarray, opening_m: np.ndarray, segment_start_m: float,
 ) -> None:
     """A segment's openings on one side, each sized at the step nearest its middle (if near
-    enough; the widest wins a step), and the odometer of the widest one's middle."""
+    enough; the widest wins a step), and the odometer of the middle of the widest one wider
+    than a door (a crossing corridor's mouth)."""
     st = evidence.settings
     lo, n = evidence.offset[seg], evidence.n_bins[seg]
     s0 = evidence.s_lo[seg]
@@ -111,7 +112,7 @@ def _attach_openings(
         if extent > best.get(step, 0.0):
             best[step] = extent
             reports[step, 1 + side] = size_of(extent, st)
-        if extent > widest[step]:
+        if extent > st.size.small_max_m and extent > widest[step]:  # wider than a door: a corridor's mouth
             widest[step] = extent
             opening_m[step] = segment_start_m + centre
 

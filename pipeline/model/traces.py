@@ -58,8 +58,8 @@ class Trace:
     """Per step, calibrated metres driven along the axes since the log's start, shape (T,);
     NaN where unknown (the default: a trace without odometry)."""
     opening_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    """Per step, the odometer at the middle of the side opening reported at it, shape (T,);
-    NaN where none."""
+    """Per step, the odometer at the middle of the corridor-sized side opening attached to
+    it, shape (T,); NaN where none."""
 
     def __post_init__(self) -> None:
         actions = np.asarray(self.actions, dtype=np.int8)

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.learn.localize import decoded
-from pipeline.model.params import Action, LengthBounds, ModelParams, Report
+from pipeline.model.params import Action, LengthBounds, ModelParams
 from pipeline.model.pomdp import Pomdp
 from pipeline.model.traces import Trace
 
@@ -118,10 +118,8 @@ def _nearest_mouth(trace: Trace, at: int, arrived_m: float, previous_m: float) -
     while k > 0 and abs(trace.odometer_m[k - 1] - arrived_m) <= MOUTH_SEARCH_M + 1.0:
         k -= 1
     while k < len(trace) and trace.odometer_m[k] - arrived_m <= MOUTH_SEARCH_M + 1.0:
-        middle = trace.opening_m[k]
-        sides = trace.reports[k, 1:]
-        mouth = not math.isnan(middle) and np.any((sides == Report.MEDIUM) | (sides == Report.LARGE))
-        if mouth and abs(middle - arrived_m) <= MOUTH_SEARCH_M and not abs(middle - previous_m) <= taken:
+        middle = trace.opening_m[k]  # a corridor-sized opening's: a door's is not recorded
+        if not math.isnan(middle) and abs(middle - arrived_m) <= MOUTH_SEARCH_M and not abs(middle - previous_m) <= taken:
             if best is None or abs(middle - arrived_m) < abs(best - arrived_m):
                 best = float(middle)
         k += 1

@@ -8,7 +8,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.model.params import Action, LengthBounds, Report
+from pipeline.model.params import Action, LengthBounds
 from pipeline.model.pomdp import compile_pomdp
 from pipeline.model.topomap import Heading
 from pipeline.model.traces import NO_READING, Trace
@@ -38,9 +38,9 @@ def _hall():
     return compile_pomdp(topomap, {"c0": LengthBounds(3, 3, open_ended=False), "c1": LengthBounds(2, 2, open_ended=False)})
 
 
-def _trace(actions, odometer, opening=None, reports=None) -> Trace:
+def _trace(actions, odometer, opening=None) -> Trace:
     n = len(actions)
-    return Trace("t", actions, np.full((n, 3), NO_READING) if reports is None else reports, odometer_m=odometer,
+    return Trace("t", actions, np.full((n, 3), NO_READING), odometer_m=odometer,
                  opening_m=np.full(n, np.nan) if opening is None else opening)
 
 
@@ -68,10 +68,8 @@ def test_a_pass_through_a_node_is_placed_by_the_opening_seen_there_else_by_its_s
     actions = [Action.TURN_RIGHT] + [Action.FORWARD] * 5
     odometer = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
     opening = np.full(6, np.nan)
-    reports = np.full((6, 3), NO_READING)
-    opening[2], reports[2, 1] = 2.4, Report.SMALL  # a door before J1: not a corridor's mouth
-    opening[4], reports[4, 2] = 3.3, Report.MEDIUM  # J1's crossing, seen 0.3 m past the step that reached it
-    found = traversals(pomdp, _trace(actions, odometer, opening, reports), np.array(route))
+    opening[4] = 3.3  # J1's crossing, seen 0.3 m past the step that reached it
+    found = traversals(pomdp, _trace(actions, odometer, opening), np.array(route))
     assert [(t.corridor, round(t.length_m, 6)) for t in found] == [("c0", 3.3), ("c1", 1.7)]
     assert math.isclose(found[1].sd_m, math.sqrt(OPENING_SD_M**2 + STEP_SD_M**2 + 0.02**2 * 1.7))
 
