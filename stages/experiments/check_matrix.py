@@ -159,6 +159,14 @@ def _findings(run_dir: Path) -> list[dict]:
     return read_table("map_issues", run_dir / "map_issues.parquet").to_pylist()
 
 
+def _accepted(map_path: Path, kind: str, place: str) -> set[str]:
+    """The places a finding may name for a break at `place`: a length is its equality
+    group's, so a length_conflict may name any member (a group's bounds are all broken)."""
+    if kind != "length_conflict":
+        return {place}
+    return set(load_map(map_path).group_of(place).corridors)
+
+
 def _lengths(run_dir: Path) -> dict[str, int]:
     return {r["corridor"]: r["learned_length_m"] for r in read_table("corridors", run_dir / "corridors.parquet").to_pylist()}
 
@@ -194,7 +202,7 @@ def run_one(job: tuple[str, str, int, int, str, str, bool]) -> CheckRow:
     row = CheckRow(
         building, sensor, coverage, seed, kind, place, side, len(rows), top.get("kind", ""),
         top.get("place", ""), float(top.get("evidence_bits", 0.0)),
-        any(r["place"] == place for r in rows[:2]) if kind in BROKEN_KINDS else False,
+        any(r["place"] in _accepted(map_path, kind, place) for r in rows[:2]) if kind in BROKEN_KINDS else False,
         top.get("kind") == expected_kind,
         learn_seconds, outcome.check.seconds if outcome.check else 0.0,
     )
