@@ -253,3 +253,19 @@ def storage_file(path: Path) -> Path:
 def cut(path: Path, fraction: float) -> None:
     target = storage_file(path)
     os.truncate(target, int(target.stat().st_size * fraction))
+
+
+SPUR_TRUTH = {"ab": 4, "bc": 5, "cd": 3, "bs": 3}
+"""The true lengths of `SPUR_BUILDING`."""
+SPUR_BUILDING = {
+    "name": "test",
+    "nodes": {"A": {}, "B": {"openings": ["N"]}, "C": {}, "D": {"openings": ["E"]}, "S": {}},
+    "corridors": {
+        "ab": {"from": "A", "to": "B", "heading": "E"},
+        "bc": {"from": "B", "to": "C", "heading": "E"},
+        "cd": {"from": "C", "to": "D", "heading": "N"},
+        "bs": {"from": "B", "to": "S", "heading": "S"},
+    },
+}
+"""A - ab - B - bc - C, a spur bs south of B to S, cd north of C to D; doors north of B,
+east of D: the map check's small building."""

@@ -26,20 +26,11 @@ from pipeline.settings import LearnSettings
 from pipeline.sim.sampling import sample_traces
 from pipeline.tables import table_schema, write_table
 from stages.cli import app
+from tests.helpers import SPUR_BUILDING, SPUR_TRUTH
 
 SEED = 7
-TRUTH = {"ab": 4, "bc": 5, "cd": 3, "bs": 3}
-# A - ab - B - bc - C, a spur bs south of B to S, cd north of C to D; doors north of B, east of D
-BUILDING = {
-    "name": "test",
-    "nodes": {"A": {}, "B": {"openings": ["N"]}, "C": {}, "D": {"openings": ["E"]}, "S": {}},
-    "corridors": {
-        "ab": {"from": "A", "to": "B", "heading": "E"},
-        "bc": {"from": "B", "to": "C", "heading": "E"},
-        "cd": {"from": "C", "to": "D", "heading": "N"},
-        "bs": {"from": "B", "to": "S", "heading": "S"},
-    },
-}
+TRUTH = SPUR_TRUTH
+BUILDING = SPUR_BUILDING
 SETTINGS = LearnSettings(seed=SEED, workers=1, iterations=30)
 
 

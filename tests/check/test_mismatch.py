@@ -18,20 +18,11 @@ from pipeline.model.traces import NO_READING, Trace
 from pipeline.model.truth import load_truth
 from pipeline.settings import LearnSettings
 from pipeline.sim.sampling import sample_traces, true_model
-from tests.helpers import EXAMPLES
+from tests.helpers import EXAMPLES, SPUR_BUILDING, SPUR_TRUTH
 
 SEED = 7
-TRUTH = {"ab": 4, "bc": 5, "cd": 3, "bs": 3}
-BUILDING = {
-    "name": "test",
-    "nodes": {"A": {}, "B": {"openings": ["N"]}, "C": {}, "D": {"openings": ["E"]}, "S": {}},
-    "corridors": {
-        "ab": {"from": "A", "to": "B", "heading": "E"},
-        "bc": {"from": "B", "to": "C", "heading": "E"},
-        "cd": {"from": "C", "to": "D", "heading": "N"},
-        "bs": {"from": "B", "to": "S", "heading": "S"},
-    },
-}
+TRUTH = SPUR_TRUTH
+BUILDING = SPUR_BUILDING
 SETTINGS = LearnSettings(seed=SEED, workers=1, iterations=30)
 
 
