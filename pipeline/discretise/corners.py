@@ -77,7 +77,11 @@ def corner_offsets(odometry: Odometry, motion: Motion) -> tuple[np.ndarray, np.n
     return turns, arrive, depart
 
 
-def _corrected(motion: Motion, raw: np.ndarray, turns: np.ndarray, arrive: np.ndarray, depart: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _corrected(
+    motion: Motion, raw: np.ndarray, turns: np.ndarray, arrive: np.ndarray, depart: np.ndarray, starts: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The odometer with each turn at its corner and every later step shifted by what the
+    arcs before it cut off; `starts` filled with each turned-into segment's start."""
     cut = np.zeros(motion.n_steps)
     cut[turns] = arrive + depart
     shift = np.cumsum(cut)  # what the arcs cut off, up to and including each step
