@@ -11,8 +11,10 @@ E-step; it is charged `DROP_NATS` here, so that a map cannot win by explaining l
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
@@ -33,8 +35,13 @@ __all__ = [
     "carry_over",
     "fit_map",
     "forward_score",
+    "forward_scores",
+    "map_threads",
     "with_side_classes",
 ]
+
+_In = TypeVar("_In")
+_Out = TypeVar("_Out")
 
 DROP_NATS = 12.0
 """What a step that no state explains costs: about a 1-in-160,000 surprise."""
@@ -135,6 +142,21 @@ def forward_score(arrays: ModelArrays, traces: Sequence[Trace]) -> float:
         for _, _, scale, broken in forward_blocks(arrays, trace):
             total += float(np.log(scale).sum()) - (DROP_NATS if broken else 0.0)
     return total
+
+
+def map_threads(fn: Callable[[_In], _Out], items: Iterable[_In], workers: int) -> list[_Out]:
+    """`[fn(x) for x in items]` on `workers` threads: the check's fits and scores are numba
+    kernels that free the GIL, independent of each other."""
+    items = list(items)
+    if workers <= 1 or len(items) <= 1:
+        return [fn(x) for x in items]
+    with ThreadPoolExecutor(min(workers, len(items))) as pool:
+        return list(pool.map(fn, items))
+
+
+def forward_scores(jobs: Sequence[tuple[ModelArrays, Sequence[Trace]]], workers: int = 1) -> list[float]:
+    """`forward_score` of each (model, traces), on `workers` threads."""
+    return map_threads(lambda job: forward_score(*job), jobs, workers)
 
 
 def with_side_classes(pomdp: Pomdp, arrays: ModelArrays, changes: Mapping[tuple[int, int], int]) -> ModelArrays:

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from pipeline.check.evidence import BITS, forward_score
+from pipeline.check.evidence import BITS, forward_scores
 from pipeline.learn.inference import ModelArrays, model_arrays, resume_after, uniform_belief
 from pipeline.learn.kernels import forward_pass
 from pipeline.model.params import N_SENSORS, ModelParams, factory_actuator_model
@@ -49,17 +49,35 @@ class DefiniteTest:
 
     data_bits: the log-likelihood of the logs under the learned model against under its
     definite building (`definite_model`), bits; sample_bits: the same for each of the
-    definite building's own samples of the logs' actions.
+    definite building's own samples of the logs' actions. one_group: the length group
+    whose learned spread accounts for most of data_bits, and one_group_data_bits,
+    one_group_sample_bits the same two gains against the definite building that keeps
+    that group's learned lengths.
     """
 
     data_bits: float
     sample_bits: tuple[float, ...]
+    one_group: str = ""
+    one_group_data_bits: float = 0.0
+    one_group_sample_bits: tuple[float, ...] = ()
 
     @property
     def excess_bits(self) -> float:
         """What the logs gain from the learned model over the definite one beyond what the
-        model's samples gain (the median sample), bits: about zero, or below, when the map fits."""
-        return self.data_bits - float(np.median(self.sample_bits)) if self.sample_bits else 0.0
+        model's samples gain (the median sample), even with any one corridor's learned
+        lengths kept, bits: about zero, or below, when the map fits.
+
+        One corridor is let be because a corridor that some passes really do take at
+        another length (a door the sketch joins into it, a robot turning back short of a
+        dead end) needs its spread on the right building too, and on a long log that need
+        alone passes any fixed threshold; another building's map needs spread at many
+        corridors and unreliable actions, and keeping one corridor's leaves most of it."""
+        if not self.sample_bits:
+            return 0.0
+        excess = self.data_bits - float(np.median(self.sample_bits))
+        if self.one_group and self.one_group_sample_bits:
+            excess = min(excess, self.one_group_data_bits - float(np.median(self.one_group_sample_bits)))
+        return excess
 
 
 def _silent(actions: np.ndarray) -> np.ndarray:
@@ -169,6 +187,14 @@ def sample_like(
     return out
 
 
+def _near(pmf: np.ndarray, spread_m: int = DEFINITE_SPREAD_M) -> np.ndarray:
+    """The probabilities within `spread_m` of the most likely length, zero elsewhere."""
+    k = int(np.argmax(pmf))
+    near = np.zeros_like(pmf)
+    near[max(0, k - spread_m) : k + spread_m + 1] = pmf[max(0, k - spread_m) : k + spread_m + 1]
+    return near
+
+
 def definite_model(params: ModelParams, spread_m: int = DEFINITE_SPREAD_M) -> ModelParams:
     """The building the learned model believes in, driven as the factory drives: each length
     group at its most likely length, give or take `spread_m` (the learned probabilities
@@ -177,10 +203,7 @@ def definite_model(params: ModelParams, spread_m: int = DEFINITE_SPREAD_M) -> Mo
     turns and stalls to fit the logs' moves)."""
     lengths = {}
     for group, pmf in params.lengths.items():
-        pmf = np.asarray(pmf, dtype=float)
-        k = int(np.argmax(pmf))
-        near = np.zeros_like(pmf)
-        near[max(0, k - spread_m) : k + spread_m + 1] = pmf[max(0, k - spread_m) : k + spread_m + 1]
+        near = _near(np.asarray(pmf, dtype=float), spread_m)
         lengths[group] = near / near.sum()
     actuator = np.array(params.actuator, dtype=float)
     factory = factory_actuator_model()
@@ -192,15 +215,45 @@ def definite_model(params: ModelParams, spread_m: int = DEFINITE_SPREAD_M) -> Mo
 
 
 def definite_test(
-    pomdp: Pomdp, params: ModelParams, traces: Sequence[Trace], k: int = 6, seed: int = 0
+    pomdp: Pomdp, params: ModelParams, traces: Sequence[Trace], k: int = 6, seed: int = 0, workers: int = 1,
+    keep_one_group: bool = True,
 ) -> DefiniteTest:
     """How much more the logs gain from the learned lengths' spread over the definite
-    building than the definite building's own samples (of the logs' actions) do."""
+    building than the definite building's own samples (of the logs' actions) do, also
+    with the one group's learned lengths kept that explains most (unless not
+    `keep_one_group`); the forward passes run on `workers` threads."""
     learned = model_arrays(pomdp, params)
-    definite = model_arrays(pomdp, definite_model(params))
-
-    def gain_bits(ts: Sequence[Trace]) -> float:
-        return (forward_score(learned, ts) - forward_score(definite, ts)) * BITS
-
+    building = definite_model(params)
+    definite = model_arrays(pomdp, building)
+    spread = _spread_groups(params, building) if keep_one_group else {}
+    kept = [
+        model_arrays(pomdp, ModelParams({**building.lengths, g: pmf}, building.sensor, building.actuator))
+        for g, pmf in spread.items()
+    ]
     samples = sample_like(definite, traces, k, np.random.default_rng(seed))
-    return DefiniteTest(gain_bits(traces), tuple(gain_bits(s) for s in samples))
+    jobs = [(m, traces) for m in (learned, definite, *kept)] + [(m, s) for s in samples for m in (learned, definite)]
+    scores = forward_scores(jobs, workers)
+    on_samples = np.reshape(scores[2 + len(kept) :], (len(samples), 2))
+    data_bits = (scores[0] - scores[1]) * BITS
+    sample_bits = tuple(float(b) for b in (on_samples[:, 0] - on_samples[:, 1]) * BITS)
+    if not kept:
+        return DefiniteTest(data_bits, sample_bits)
+    # the group whose kept lengths leave the least of the logs' gain
+    j = int(np.argmax(scores[2 : 2 + len(kept)]))
+    group = list(spread)[j]
+    kept_on_samples = forward_scores([(kept[j], s) for s in samples], workers)
+    return DefiniteTest(
+        data_bits, sample_bits, group, (scores[0] - scores[2 + j]) * BITS,
+        tuple(float(b) for b in (on_samples[:, 0] - np.asarray(kept_on_samples)) * BITS),
+    )
+
+
+def _spread_groups(params: ModelParams, building: ModelParams, least_mass: float = 0.01) -> dict[str, np.ndarray]:
+    """The length groups with at least `least_mass` of their learned probability beyond
+    the definite building's window (keeping the others' learned lengths changes nothing)."""
+    out = {}
+    for group, pmf in params.lengths.items():
+        pmf = np.asarray(pmf, dtype=float)
+        if pmf.sum() - float(np.sum(pmf * (building.lengths[group] > 0))) >= least_mass:
+            out[group] = pmf
+    return out

@@ -43,12 +43,14 @@ from pipeline.check.evidence import (
     carry_over,
     fit_map,
     forward_score,
+    map_threads,
     with_side_classes,
 )
 from pipeline.check.findings import CheckResult, Finding
 from pipeline.check.fit import DEFINITE_SPREAD_M, DefiniteTest, definite_test
 from pipeline.check.votes import Votes, collect_votes
 from pipeline.errors import MapError
+from pipeline.learn.estep import default_workers
 from pipeline.learn.inference import model_arrays
 from pipeline.model.params import (
     LengthBounds,
@@ -89,9 +91,9 @@ class CheckSettings:
     forward-scores candidates, most voted first, within half of it, EM the rest."""
     mismatch_bits: float = MISMATCH_BITS
     mismatch_samples: int = 6
+    """Samples of the learned model's definite building the logs are compared with."""
     mismatch_edits: int = 3
     """The best single edits each of which must leave the mismatch standing."""
-    """Samples of the learned model's definite building the logs are compared with."""
 
 
 @dataclass(frozen=True)
@@ -304,7 +306,7 @@ def _proxy_changes(topomap: TopoMap, edit: MapEdit) -> dict[tuple[int, int], int
 
 def _shortlist(
     candidates: Sequence[_Candidate], base: Fit, traces: Sequence[Trace], settings: LearnSettings,
-    s: CheckSettings, deadline: float | None = None,
+    s: CheckSettings, deadline: float | None = None, workers: int = 1,
 ) -> list[_Candidate]:
     """The edits worth a few EM iterations, best first: by the forward log-likelihood of
     the traces with the learned parameters carried over (an opening's edit only changes
@@ -315,10 +317,8 @@ def _shortlist(
     arrays = model_arrays(base.pomdp, base.params)
     base_score = forward_score(arrays, traces)
     topomap = base.pomdp.topomap
-    gains = []
-    for k, candidate in enumerate(sorted(unique, key=lambda c: -c.votes)):
-        if deadline is not None and k >= s.max_candidates and time.perf_counter() > deadline:
-            break
+
+    def proxy_gain(candidate: _Candidate) -> float | None:
         changes = _proxy_changes(topomap, candidate.edit)
         if changes is not None:
             score = forward_score(with_side_classes(base.pomdp, arrays, changes), traces)
@@ -326,11 +326,19 @@ def _shortlist(
             try:
                 new_map = _candidate_map(topomap, candidate.edit)
             except MapError:
-                continue
+                return None
             bounds, params = carry_over(base.pomdp, base.params, new_map, settings, candidate.relaxed)
             pomdp = compile_pomdp(new_map, bounds, q=settings.grow.q, corridor_model=settings.corridor_model)
             score = forward_score(model_arrays(pomdp, params), traces)
-        gains.append((score - base_score - candidate.complexity_nats + 1e-3 * candidate.votes, candidate))
+        return score - base_score - candidate.complexity_nats + 1e-3 * candidate.votes
+
+    gains = []
+    ordered = sorted(unique, key=lambda c: -c.votes)
+    for k in range(0, len(ordered), workers):
+        if deadline is not None and k >= s.max_candidates and time.perf_counter() > deadline:
+            break
+        wave = ordered[k : k + workers]
+        gains += [(g, c) for g, c in zip(map_threads(proxy_gain, wave, workers), wave) if g is not None]
     gains.sort(key=lambda g: -g[0])
     return [c for _, c in gains[: s.max_candidates]]
 
@@ -357,17 +365,19 @@ def wall_openings(fit: Fit) -> tuple[float, float, float]:
 
 def _mismatch(
     fit_test: DefiniteTest, base: Fit, edited: Sequence[Fit], traces: Sequence[Trace],
-    settings: LearnSettings, s: CheckSettings,
+    settings: LearnSettings, s: CheckSettings, workers: int = 1,
 ) -> Finding | None:
     """`map_mismatch` when the logs need the learned model's spread lengths and unreliable
     actions beyond its own samples by `mismatch_bits`, with the map as it is and with each
     of the `mismatch_edits` best single edits (a map broken at one place needs them too,
-    until that place is fixed)."""
+    until that place is fixed). An edited map gets no corridor let be: one local fix is
+    what a broken map is allowed, and the edit is it."""
     if fit_test.excess_bits < s.mismatch_bits:
         return None
     least = math.inf
     for fit in sorted(edited, key=lambda f: -f.score)[: s.mismatch_edits]:
-        least = min(least, definite_test(fit.pomdp, fit.params, traces, s.mismatch_samples, settings.seed).excess_bits)
+        test = definite_test(fit.pomdp, fit.params, traces, s.mismatch_samples, settings.seed, workers, keep_one_group=False)
+        least = min(least, test.excess_bits)
         if least < s.mismatch_bits:
             return None
     steps = base.steps + base.dropped
@@ -375,8 +385,10 @@ def _mismatch(
         "map_mismatch", "", None, fit_test.excess_bits,
         f"the learned model explains the logs {fit_test.data_bits:.0f} bits better than its definite "
         f"building does (one length per corridor, within {DEFINITE_SPREAD_M} m; actions as reliable as "
-        f"the factory's), its own samples of that building {fit_test.data_bits - fit_test.excess_bits:.0f} "
-        f"bits (" + (f"at least {least:.0f} bits beyond them with each of the best {s.mismatch_edits} single "
+        f"the factory's), its own samples of that building {float(np.median(fit_test.sample_bits)):.0f} bits"
+        + (f", {fit_test.excess_bits:.0f} bits beyond them even with {fit_test.one_group}'s learned lengths kept"
+           if fit_test.one_group else "")
+        + " (" + (f"at least {least:.0f} bits beyond them with each of the best {s.mismatch_edits} single "
         f"edits; " if edited else "") + f"{base.dropped} of {steps} steps no state explains): no alignment "
         "of the logs with this map explains them as well as the model explains its own samples",
         "check that this is the map of the building (and floor) the logs were recorded in",
@@ -409,36 +421,37 @@ def check_map(
     started = time.perf_counter()
     settings = settings or LearnSettings()
     s = check or CheckSettings()
-    if sum(len(t) for t in logs) < 50_000:  # short traces: threads would cost more than they save
+    workers = settings.workers or default_workers()  # the fits and scores side by side
+    if sum(len(t) for t in logs) < 50_000:  # short traces: threads within a fit would cost more than they save
         settings = replace(settings, workers=1)
     traces = [p for log in logs for p in log.usable_pieces()]
     topomap = pomdp.topomap
     base = fit_map(topomap, pomdp.bounds, params, traces, settings, s.iterations)
     votes = collect_votes(base.pomdp, base.params, logs)
+    # the fit test first: it is always run, so the budget is what the edits may have
+    fit_test = definite_test(base.pomdp, base.params, traces, s.mismatch_samples, settings.seed, workers)
     deadline = None if s.budget_seconds is None else started + 0.6 * s.budget_seconds
     candidates = _shortlist(
         _structure_candidates(base.pomdp, votes, s, everything=True) + _bound_candidates(base, settings),
-        base, traces, settings, s, deadline,
+        base, traces, settings, s, deadline, workers,
     )
     scored: list[Finding] = []
     fits: list[Fit] = []
-    for k, candidate in enumerate(candidates):
+    for k in range(0, len(candidates), workers):
         if s.budget_seconds is not None and k >= 3 and time.perf_counter() > started + 0.9 * s.budget_seconds:
             break
-        got = _score(candidate, base, traces, settings, s)
-        if got is None:
-            continue
-        finding, fit = got
-        scored.append(finding)
-        fits.append(fit)
+        wave = candidates[k : k + workers]
+        for got in map_threads(lambda c: _score(c, base, traces, settings, s), wave, workers):
+            if got is not None:
+                scored.append(got[0])
+                fits.append(got[1])
     scored += _sketch_findings(base, settings)
     ranked = _distinct(scored)
     findings = [f for f in ranked if f.evidence_bits >= s.threshold_bits]
 
     _, rate, _ = wall_openings(base)
-    fit_test = definite_test(base.pomdp, base.params, traces, s.mismatch_samples, settings.seed)
     late = s.budget_seconds is not None and time.perf_counter() > started + 0.9 * s.budget_seconds
-    mismatch = _mismatch(fit_test, base, fits, traces, settings, replace(s, mismatch_edits=1) if late else s)
+    mismatch = _mismatch(fit_test, base, fits, traces, settings, replace(s, mismatch_edits=1) if late else s, workers)
     if mismatch is not None:
         findings = [mismatch]
     unused = tuple(

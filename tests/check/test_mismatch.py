@@ -100,3 +100,20 @@ def test_another_buildings_log_is_a_map_mismatch(other: str) -> None:
     assert [f.kind for f in check.findings] == ["map_mismatch"]
     top = check.findings[0]
     assert top.place == "" and top.heading is None and top.evidence_bits >= MISMATCH_BITS
+
+
+def test_one_corridor_taken_at_two_lengths_is_no_mismatch() -> None:
+    """A corridor some passes take 4 m longer (a door the sketch joins into it, a robot
+    turning back short of a dead end) needs its spread on the right map too; on a long log
+    that need alone would pass any fixed threshold, so it is left out as one corridor's."""
+    rng = np.random.default_rng(SEED)
+    building = _building()
+    traces = [s.trace for s in sample_traces(building, TRUTH, rng, n_traces=2, coverage=8)]
+    traces += [s.trace for s in sample_traces(building, {**TRUTH, "bc": TRUTH["bc"] + 4}, rng, n_traces=2, coverage=8)]
+    result = learn(building, traces, SETTINGS)
+    test = definite_test(result.pomdp, result.params, traces)
+    assert test.data_bits - float(np.median(test.sample_bits)) > MISMATCH_BITS  # the fixed threshold alone: fooled
+    assert test.one_group == "bc"
+    assert test.excess_bits < MISMATCH_BITS
+    check = check_map(result.pomdp, result.params, traces, SETTINGS)
+    assert "map_mismatch" not in [f.kind for f in check.findings]
