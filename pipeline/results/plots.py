@@ -212,7 +212,9 @@ def map_figure(
 
 
 def lengths_figure(corridor_lengths: Sequence[Mapping], groups: Mapping[str, str]) -> Figure:
-    """One bar chart per length group. `groups`: corridor -> group name."""
+    """Each length group's learned distribution as a row of bars on one shared length axis
+    (a ridgeline: one axes however many groups, so a building of fifty draws as fast as
+    one of five, and lengths compare across rows). `groups`: corridor -> group name."""
     by_group: dict[str, list[Mapping]] = {}
     seen = set()
     for row in corridor_lengths:
@@ -221,23 +223,25 @@ def lengths_figure(corridor_lengths: Sequence[Mapping], groups: Mapping[str, str
             continue
         seen.add((g, row["length_m"]))
         by_group.setdefault(g, []).append(row)
-    n = len(by_group)
-    cols = min(4, n) or 1
-    fig, axes = plt.subplots((n + cols - 1) // cols, cols, figsize=(3 * cols, 2.2 * ((n + cols - 1) // cols)), squeeze=False)
-    for ax, (group, rows) in zip(axes.flat, by_group.items()):
+    n = max(len(by_group), 1)
+    fig, ax = plt.subplots(figsize=(8, 1.0 + 0.42 * n))
+    for k, (group, rows) in enumerate(by_group.items()):
+        base = n - 1 - k  # the first group on top
         lengths = [r["length_m"] for r in rows]
-        p = [r["probability"] for r in rows]
+        heights = [0.85 * r["probability"] for r in rows]
         colours = ["lightsteelblue" if r["open_ended"] else "steelblue" for r in rows]
-        for length, bar in zip(lengths, ax.bar(lengths, p, color=colours)):
+        ax.axhline(base, color="0.85", lw=0.6, zorder=0)
+        for length, bar in zip(lengths, ax.bar(lengths, heights, bottom=base, width=0.8, color=colours)):
             bar.set_gid(f"length:{group}:{length}")
-        ax.set_title(group if len(group) < 28 else group[:25] + "...", fontsize=8)
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # lengths are whole metres
-        ax.set_ylim(0, 1)
-        ax.tick_params(labelsize=7)
-    for ax in list(axes.flat)[n:]:
-        ax.axis("off")
-    fig.supxlabel("length (m); pale: that length and longer")
-    fig.supylabel("probability")
+    ax.set_yticks(range(n))
+    ax.set_yticklabels([g if len(g) < 28 else g[:25] + "..." for g in reversed(list(by_group))], fontsize=7)
+    ax.set_ylim(-0.2, n)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # lengths are whole metres
+    ax.tick_params(axis="x", labelsize=7)
+    ax.grid(axis="x", color="0.92", lw=0.6)
+    ax.set_axisbelow(True)
+    ax.set_xlabel("length (m); pale: that length and longer; bar height: probability (a full row is 1)")
+    ax.set_title("Learned length distributions, one row per length group")
     fig.tight_layout()
     return fig
 
