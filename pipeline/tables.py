@@ -32,6 +32,7 @@ __all__ = [
     "atomic_write_text",
     "temporary_dir_beside",
     "atomic_replace",
+    "release_arrow_memory",
 ]
 
 _TYPES: dict[str, pa.DataType] = {
@@ -168,3 +169,10 @@ def read_table(name: str, path: Path) -> pa.Table:
         msg = f"{path}: not a {name} table: missing column(s) {', '.join(missing)}"
         raise TableError(msg)
     return table
+
+
+def release_arrow_memory() -> None:
+    """Give the memory Arrow's pool keeps for reuse back to the system: after a stage that
+    read or wrote a whole log, so that the next stage's peak does not sit on top of it
+    (about 50 MB after discretising a two-hour laser log)."""
+    pa.default_memory_pool().release_unused()

@@ -6,6 +6,7 @@ unexpected exception is reported in one line too (GROWBW_DEBUG=1 shows its trace
 
 from __future__ import annotations
 
+import ctypes
 import functools
 import os
 import sys
@@ -481,8 +482,26 @@ def query(
     query_shell(run_dir, sys.stdin, typer.echo, say)
 
 
+def _return_large_frees() -> None:
+    """Large temporary arrays (beliefs, batches of scans) from and back to the system on
+    every use: glibc otherwise raises its mmap threshold up to 32 MB once one is freed,
+    and arrays below it then stay in the heap after they are freed, often in one arena
+    per E-step thread. Fixed at 1 MiB, `learn`'s peak on a two-hour log is about 65 MB
+    lower, at no measurable cost. Nothing happens off glibc."""
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(_M_MMAP_THRESHOLD, 1 << 20)
+    except (OSError, AttributeError):
+        pass
+
+
+_M_MMAP_THRESHOLD = -3
+"""glibc's mallopt parameter (malloc.h)."""
+
+
 def main() -> None:
     """Console entry point."""
+    _return_large_frees()
     app(prog_name="growbw")
 
 

@@ -41,7 +41,7 @@ __all__ = [
 ]
 
 BATCH_ROWS = 2048
-KEEP_BYTES = 96 * 2**20
+KEEP_BYTES = 32 * 2**20
 """A log whose range data decodes to at most this is read from disk once, not three
 times; a longer one streams from disk on every pass, in bounded memory."""
 SCAN_COLUMNS = [
@@ -146,8 +146,8 @@ def _sonar_rays(batch: pa.RecordBatch, mounts: dict, first_id: int) -> RayBatch:
     )
 
 
-BATCH_RAYS = 1 << 20
-"""Rays a batch at most (a ray takes about 80 bytes while a batch is converted)."""
+BATCH_RAYS = 1 << 18
+"""Rays a batch at most (a ray takes about 80 bytes while a batch is converted: 20 MB)."""
 
 
 def _batch_rows(table: pq.ParquetFile) -> int:

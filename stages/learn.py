@@ -36,14 +36,13 @@ from pipeline.results.learned import (
 )
 from pipeline.results.fine_lengths import fine_lengths, measured_traversals
 from pipeline.results.rundir import STAMP, read_stamp, write_stamp
-from pipeline.tables import atomic_write_text, make_table, table_schema, write_table
+from pipeline.tables import atomic_write_text, make_table, release_arrow_memory, table_schema, write_table
 from pipeline.model.pomdp import estimate_pomdp_size, require_fits
 from pipeline.model.topomap import TopoMap, load_map
 from pipeline.model.traces import Trace, read_reports
 from stages.check import REPORTS_LIST, check_learned
 from stages.discretise import discretise_if_needed
 from stages.ingest import ingest_log
-from stages.report import report_run
 
 __all__ = ["LEARNED_TABLES", "LearnOutcome", "run_id_for", "learn_reports", "learn_inputs", "find_map", "outputs_line"]
 
@@ -166,6 +165,8 @@ def learn_reports(
     check = check_learned(
         result.pomdp, result.params, logs, out_dir, run_id, settings, CheckSettings(budget_seconds=result.seconds)
     )
+    from stages.report import report_run  # noqa: PLC0415 (matplotlib after learning's peak, not under it)
+
     report_run(out_dir, result)
     # the stamp last: the directory is complete when it says this run
     write_stamp(out_dir, run_id)
@@ -234,6 +235,7 @@ def learn_inputs(
         warnings += [f"{path}: warning: {w}" for w in ingested.warnings]
         names[ingested.log_id] = path.name
         reports.append(discretise_if_needed(ingested.directory, ingested.log_id, progress))
+        release_arrow_memory()  # the log's batches: learning's peak need not sit on them
     outcome = learn_reports(
         reports, map_path, out_dir, settings, progress=progress, force=force, fixed_lengths=fixed_lengths
     )

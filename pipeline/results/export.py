@@ -35,7 +35,7 @@ from pipeline.model.params import (
     Sensor,
     SensorClass,
 )
-from pipeline.results.plots import certainty_colour, learned_layout
+from pipeline.results.layout import certainty_colour, learned_layout
 from pipeline.model.pomdp import Pomdp, compile_pomdp
 from pipeline.tables import atomic_write_text
 from pipeline.model.topomap import (

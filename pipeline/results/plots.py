@@ -28,8 +28,9 @@ from matplotlib.colors import LinearSegmentedColormap, Normalize
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from pipeline.tables import atomic_write_bytes
 from pipeline.model.topomap import Heading, TopoMap
+from pipeline.results.layout import CERTAINTY_COLOURS, certainty_colour, learned_layout
+from pipeline.tables import atomic_write_bytes
 
 if TYPE_CHECKING:
     from matplotlib.backend_bases import RendererBase
@@ -52,40 +53,8 @@ plt.rcParams["svg.fonttype"] = "none"
 plt.rcParams["svg.hashsalt"] = "growbw"  # the same picture gives the same file
 
 
-def learned_layout(topomap: TopoMap, lengths_m: Mapping[str, float]) -> dict[str, tuple[float, float]]:
-    """Node positions that best fit the corridors' lengths and headings (least squares).
-
-    Every corridor says `to - from = length x heading`; on a loop these cannot all hold
-    when the lengths are off, so the misfit is shared out. The first node of each
-    connected part sits at the origin of that part's own offset.
-    """
-    names = list(topomap.nodes)
-    index = {n: i for i, n in enumerate(names)}
-    rows, rhs_x, rhs_y = [], [], []
-    for name, c in topomap.corridors.items():
-        row = np.zeros(len(names))
-        row[index[c.end]], row[index[c.start]] = 1.0, -1.0
-        dx, dy = c.heading.unit
-        rows.append(row)
-        rhs_x.append(lengths_m[name] * dx)
-        rhs_y.append(lengths_m[name] * dy)
-    anchor = np.zeros(len(names))
-    anchor[0] = 1.0
-    a = np.vstack([*rows, anchor])
-    x = np.linalg.lstsq(a, np.array([*rhs_x, 0.0]), rcond=None)[0]
-    y = np.linalg.lstsq(a, np.array([*rhs_y, 0.0]), rcond=None)[0]
-    return {n: (float(x[i]), float(y[i])) for n, i in index.items()}
-
-
-CERTAINTY = LinearSegmentedColormap.from_list(
-    "growbw-certainty", ["#c62828", "#e65100", "#827717", "#2e7d32"]
-)
-"""Probability of the learned length: red (unsure) through orange and olive to green (sure),
-every shade dark enough to see on white (no pale yellow in the middle)."""
-
-
-def certainty_colour(probability: float) -> tuple[float, float, float, float]:
-    return CERTAINTY(float(np.clip(probability, 0.0, 1.0)))
+CERTAINTY = LinearSegmentedColormap.from_list("growbw-certainty", list(CERTAINTY_COLOURS))
+"""`certainty_colour` as a matplotlib colour map, for the colour bar."""
 
 
 def _overlaps(box: Bbox, taken: Sequence[Bbox]) -> bool:
