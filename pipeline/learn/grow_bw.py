@@ -38,7 +38,7 @@ import numpy as np
 
 from pipeline.learn.baum_welch import BaumWelchProblem, SufficientStats
 from pipeline.learn.em import EMFit, EMProblem, run_em
-from pipeline.learn.estep import DEFAULT_MEMORY_MB, EStepPlan, plan_e_step
+from pipeline.learn.estep import DEFAULT_MEMORY_MB, EStepPlan, default_workers, plan_e_step
 from pipeline.learn.ranges import (
     fixed_bounds,
     grow_bounds,
@@ -198,6 +198,7 @@ def grow_rounds(
     q: float | None = None,
     growing: bool = True,
     progress: ProgressFn | None = None,
+    share: int = 1,
 ) -> Grown[P, S]:
     """GROW-BW's rounds from `bounds` and `params`: compile, fit by EM (`run_em` on the
     round's problem), grow the ranges whose top mass exceeds P and raise the floors below
@@ -206,7 +207,9 @@ def grow_rounds(
     `longest` (steps of the longest trace) and the settings' budget plan the E-step; `q`
     (default `settings.grow.q`) is the open-ended chain's self-transition. With `growing`
     off it is one Baum-Welch call on `bounds`. Early growth (`settings.early_growth`)
-    ends a call as soon as its growth is certain.
+    ends a call as soon as its growth is certain. `share`: learners running side by side,
+    among which the cores and the E-step's memory are divided (the model-size check
+    still takes the whole budget, so the models are those of a learner alone).
     """
     q = settings.grow.q if q is None else q
     rounds: list[RoundRecord] = []
@@ -215,7 +218,8 @@ def grow_rounds(
         require_fits(size, settings.memory_mb or DEFAULT_MEMORY_MB, topomap.source)
         pomdp = compile_pomdp(topomap, bounds, q=q, corridor_model=settings.corridor_model)
         plan = plan_e_step(
-            pomdp.n_states, pomdp.n_transitions, longest, settings.memory_mb, settings.workers, settings.e_step
+            pomdp.n_states, pomdp.n_transitions, longest, (settings.memory_mb or DEFAULT_MEMORY_MB) / share,
+            max(1, (settings.workers or default_workers()) // share), settings.e_step,
         )
         fit = run_em(
             problem_for(pomdp, plan),
@@ -283,11 +287,13 @@ def learn(
     settings: LearnSettings | None = None,
     progress: ProgressFn | None = None,
     start: Mapping[str, float] | None = None,
+    share: int = 1,
 ) -> LearnResult:
     """Learn distance, sensor and actuator models from traces, by GROW-BW or plain BW.
 
     `start` (group -> metres) starts the search from a hypothesis instead of the map's
-    guesses; it shapes the first bounds and lengths only, never the priors."""
+    guesses; it shapes the first bounds and lengths only, never the priors. `share`: how
+    many learners run side by side with this one (`grow_rounds`)."""
     settings = settings or LearnSettings()
     if settings.algorithm not in ("grow-bw", "bw"):
         msg = f"unknown algorithm {settings.algorithm!r} (use grow-bw or bw)"
@@ -308,6 +314,7 @@ def learn(
         longest=max((len(t) for t in traces), default=0),
         growing=growing,
         progress=progress,
+        share=share,
     )
     return LearnResult(
         pomdp=grown.pomdp,

@@ -35,12 +35,15 @@ Measured on ACES (topology only, short off-map stretches bridged): the default s
 from __future__ import annotations
 
 import dataclasses
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.learn.estep import default_workers
 from pipeline.learn.fixed_lengths import score_lengths
 from pipeline.learn.grow_bw import LearnResult, learn
 from pipeline.learn.ranges import length_guess
@@ -189,6 +192,81 @@ def propose_start(
 ProgressFn = Callable[[str], None]
 
 
+class _Abandoned(Exception):
+    """A run started ahead of the search that the search ended without."""
+
+
+@dataclass(frozen=True)
+class _Run:
+    """A finished GROW-BW run of one start, with the progress it said, held back until
+    the search takes it."""
+
+    result: LearnResult
+    said: tuple[str, ...]
+
+
+class _AheadRuns:
+    """GROW-BW runs of starts, `side` at a time: the search asks for a start's run
+    (`take`) and may say which start it will want next (`ahead`), which then runs beside
+    it, each on its share of the cores and of the E-step's memory (`grow_bw.learn`'s
+    `share`). A run is the same whether it ran alone or beside another; what a run says
+    is held back until it is taken, so the progress reads as if the runs were one after
+    the other. Runs not taken when the search ends are stopped at their next round."""
+
+    def __init__(self, topomap: TopoMap, traces: Sequence[Trace], settings: LearnSettings, side: int) -> None:
+        self._learn = (topomap, traces, settings)
+        self._side = side
+        self._pool = ThreadPoolExecutor(side) if side > 1 else None
+        self._runs: dict[tuple[tuple[str, float], ...] | None, Future[_Run]] = {}
+        self._dropped: set[tuple[tuple[str, float], ...] | None] = set()
+        self._ended = threading.Event()
+
+    def _run(self, start: Mapping[str, float] | None) -> _Run:
+        said: list[str] = []
+        key = _key(start)
+
+        def hear(line: str) -> None:
+            if self._ended.is_set() or key in self._dropped:
+                raise _Abandoned
+            said.append(line)
+
+        topomap, traces, settings = self._learn
+        result = learn(topomap, traces, settings, progress=hear, start=start, share=self._side)
+        return _Run(result, tuple(said))
+
+    def ahead(self, start: Mapping[str, float] | None) -> None:
+        """Start `start`'s run now, beside the others, if there is room."""
+        key = _key(start)
+        if self._pool is not None and key not in self._runs:
+            self._runs[key] = self._pool.submit(self._run, start)
+
+    def drop(self, start: Mapping[str, float] | None) -> None:
+        """The search will not take `start` after all: stop its run if one went ahead."""
+        future = self._runs.pop(_key(start), None)
+        if future is not None and not future.cancel():
+            self._dropped.add(_key(start))
+
+    def take(self, start: Mapping[str, float] | None) -> _Run:
+        """`start`'s run: the one started ahead, or one run now (on every core when no
+        other runs beside it)."""
+        future = self._runs.pop(_key(start), None)
+        if future is not None:
+            return future.result()
+        if self._pool is None:
+            return self._run(start)
+        return self._pool.submit(self._run, start).result()
+
+    def close(self) -> None:
+        """Stop the runs nobody took (at their next round) and wait for them."""
+        self._ended.set()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _key(start: Mapping[str, float] | None) -> tuple[tuple[str, float], ...] | None:
+    return None if start is None else tuple(sorted(start.items()))
+
+
 def learn_robust(
     topomap: TopoMap,
     traces: Sequence[Trace],
@@ -198,22 +276,34 @@ def learn_robust(
     """GROW-BW from the default start and up to `settings.starts - 1` hypotheses (fewer
     once one confirms the best answer); the run whose most probable lengths, fixed,
     explain all traces best, their prior added, wins (ties: the earlier). One start runs
-    GROW-BW alone."""
+    GROW-BW alone.
+
+    On two cores or more the next start's run goes beside the current one (`_AheadRuns`):
+    which starts the search takes, in which order, and so the answer, are those of one
+    run after the other; only a run the search ends without is wasted."""
     settings = settings or LearnSettings()
     began = time.perf_counter()
     rng = np.random.default_rng(settings.seed)
     constraints = loop_constraints(topomap)
     ranges = _group_range(topomap, settings)
     runs_m = straight_runs_m(traces)
+    side = 2 if settings.starts > 1 and (settings.workers or default_workers()) >= 2 else 1
+    runs = _AheadRuns(topomap, traces, settings, side)
     results: list[LearnResult] = []
     records: list[StartRecord] = []
     tried: set[tuple[tuple[str, float], ...]] = set()
-
+    drawn: list[dict[str, float]] = []  # hypotheses drawn ahead of their turn, in order
+    pending: list[dict[str, float]] = []
+    attempts = 0
     scored: dict[tuple[tuple[str, int], ...], float] = {}
 
-    def run(start: Mapping[str, float] | None) -> None:
+    def take(start: Mapping[str, float] | None) -> None:
         started = time.perf_counter()
-        result = learn(topomap, traces, settings, progress=progress, start=start)
+        run = runs.take(start)
+        result = dataclasses.replace(run.result, settings=settings)
+        if progress is not None:
+            for line in run.said:
+                progress(line)
         lengths = mode_lengths(result)
         answer = tuple(sorted(lengths.items()))
         if settings.starts <= 1:
@@ -223,26 +313,55 @@ def learn_robust(
         fixed = scored[answer]
         prior = answer_log_prior(topomap, lengths, settings, constraints)
         results.append(result)
-        records.append(StartRecord(start, lengths, result.log_likelihood, fixed, prior, time.perf_counter() - started))
+        seconds = result.seconds + time.perf_counter() - started
+        records.append(StartRecord(start, lengths, result.log_likelihood, fixed, prior, seconds))
         if progress is not None and settings.starts > 1:
             where = "default start" if start is None else "start " + ", ".join(f"{g}={v:g}" for g, v in start.items())
             progress(f"{where}: log-likelihood {result.log_likelihood:.2f}, its lengths fixed {fixed:.2f}")
 
-    run(None)
-    tried.add(tuple(sorted((g, float(v)) for g, v in records[0].lengths.items())))
-    first = records[0].lengths
-    pending: list[dict[str, float]] = []
-    if constraints.n_constraints and not constraints.satisfied(first):
-        pending.append(_closed({g: float(v) for g, v in first.items()}, constraints, ranges))
-    attempts = 0
-    while len(results) < settings.starts and attempts < 20 * settings.starts and not _confirmed(records):
-        attempts += 1
-        start = pending.pop(0) if pending else propose_start(topomap, runs_m, rng, settings, constraints)
-        key = tuple(sorted(start.items()))
-        if key in tried:
-            continue
-        tried.add(key)
-        run(start)
+    def draw() -> dict[str, float]:
+        return drawn.pop(0) if drawn else propose_start(topomap, runs_m, rng, settings, constraints)
+
+    def next_start() -> dict[str, float] | None:
+        """The start the search takes next (none within its attempts): the same whether
+        or not a run is going ahead of it, since only which starts were tried decides it."""
+        nonlocal attempts
+        while attempts < 20 * settings.starts:
+            attempts += 1
+            start = pending.pop(0) if pending else draw()
+            key = tuple(sorted(start.items()))
+            if key in tried:
+                continue
+            tried.add(key)
+            return start
+        return None
+
+    try:
+        if side > 1:  # the first hypothesis beside the default start: drawn first either way
+            drawn.append(propose_start(topomap, runs_m, rng, settings, constraints))
+            runs.ahead(None)
+            runs.ahead(drawn[0])
+        take(None)
+        tried.add(tuple(sorted((g, float(v)) for g, v in records[0].lengths.items())))
+        first = records[0].lengths
+        if constraints.n_constraints and not constraints.satisfied(first):
+            pending.append(_closed({g: float(v) for g, v in first.items()}, constraints, ranges))
+        if drawn and (_key(drawn[0]) in tried or any(_key(drawn[0]) == _key(p) for p in pending)):
+            runs.drop(drawn[0])  # the search passes over it: the default start's answer
+        following: list[dict[str, float]] = []
+        while len(results) < settings.starts and not _confirmed(records):
+            start = following.pop(0) if following else next_start()
+            if start is None:
+                break
+            runs.ahead(start)
+            if side > 1 and len(results) + 1 < settings.starts and not following:
+                then = next_start()
+                if then is not None:
+                    following.append(then)
+                    runs.ahead(then)
+            take(start)
+    finally:
+        runs.close()
     chosen = int(np.argmax([r.score for r in records]))
     best = dataclasses.replace(results[chosen], seconds=time.perf_counter() - began)
     return RobustResult(best, tuple(records), chosen)

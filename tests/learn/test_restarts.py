@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from pipeline.learn.restarts import (
@@ -80,3 +82,27 @@ def test_restarts_are_reproducible_with_the_seed_and_keep_the_most_likely():
     assert first.result.log_likelihood == again.result.log_likelihood
     other = learn_robust(topomap, traces, LearnSettings(use_xy=False, starts=3, seed=12))
     assert [r.start for r in other.starts[1:]] != [r.start for r in first.starts[1:]]
+
+
+def _records(robust):
+    return [(r.start, dict(r.lengths), r.log_likelihood, r.fixed_log_likelihood, r.log_prior) for r in robust.starts]
+
+
+def test_starts_run_side_by_side_take_the_same_starts_to_the_same_answer():
+    """On two cores the next start's run goes beside the current one: the starts taken,
+    their order, every run's result and the choice are those of one run after another."""
+    topomap = _rectangle()
+    truth = {"s": 9, "e": 5, "n": 9, "w": 5}
+    traces = [s.trace for s in sample_traces(topomap, truth, np.random.default_rng(3), n_traces=2, coverage=2)]
+    for starts, seed in ((4, 1), (6, 2)):
+        settings = LearnSettings(use_xy=False, starts=starts, seed=seed)
+        heard: dict[int, list[str]] = {1: [], 2: []}
+        alone = learn_robust(topomap, traces, _with(settings, 1), progress=heard[1].append)
+        beside = learn_robust(topomap, traces, _with(settings, 2), progress=heard[2].append)
+        assert _records(alone) == _records(beside)
+        assert alone.chosen == beside.chosen
+        assert heard[1] == heard[2]  # what each run said, in the order of one after another
+
+
+def _with(settings: LearnSettings, workers: int) -> LearnSettings:
+    return dataclasses.replace(settings, workers=workers)
