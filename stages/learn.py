@@ -7,6 +7,7 @@ same inputs, map and settings): a rerun changes nothing.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -162,12 +163,18 @@ def learn_reports(
         write_table(table, out_dir / f"{name}.parquet")
     write_table(runs_table(result, info), out_dir / "runs.parquet")
     atomic_write_text(out_dir / REPORTS_LIST, "".join(f"{p.resolve()}\n" for p in report_paths))
-    check = check_learned(
-        result.pomdp, result.params, logs, out_dir, run_id, settings, CheckSettings(budget_seconds=result.seconds)
-    )
-    from stages.report import report_run  # noqa: PLC0415 (matplotlib after learning's peak, not under it)
+    from stages.report import PICTURES, report_run, write_pictures  # noqa: PLC0415 (matplotlib after learning's peak)
 
-    report_run(out_dir, result)
+    # the pictures that do not show the check's findings are drawn while it runs: its
+    # kernels free the GIL that matplotlib holds
+    early = ("lengths", "bounds", "entropy")
+    with ThreadPoolExecutor(1) as painter:
+        drawn = painter.submit(write_pictures, out_dir, topomap, None, early)
+        check = check_learned(
+            result.pomdp, result.params, logs, out_dir, run_id, settings, CheckSettings(budget_seconds=result.seconds)
+        )
+        drawn.result()
+    report_run(out_dir, result, pictures=[p for p in PICTURES if p not in early])
     # the stamp last: the directory is complete when it says this run
     write_stamp(out_dir, run_id)
     return LearnOutcome(run_id, out_dir, result, tables["usage"], check=check, corridors=tables["corridors"])

@@ -37,7 +37,7 @@ from pipeline.results.plots import (
 from pipeline.results.rundir import find_tables, read_stamp, require_run
 from pipeline.tables import atomic_write_text, read_table
 
-__all__ = ["Marking", "write_map_copy", "write_pictures", "write_report", "report_run", "plot_run", "run_map"]
+__all__ = ["PICTURES", "Marking", "write_map_copy", "write_pictures", "write_report", "report_run", "plot_run", "run_map"]
 
 
 @dataclass(frozen=True)
@@ -84,19 +84,30 @@ def _log_names(run_dir: Path) -> dict[str, str]:
     return names
 
 
-def write_pictures(run_dir: Path, topomap: TopoMap, marking: Marking | None = None) -> list[Path]:
-    """The run's pictures, from its tables, into `run_dir/plots/`."""
+PICTURES = ("map", "lengths", "bounds", "entropy")
+"""The run's pictures (`plots/NAME.png` and `.svg`); only the map shows the map check's findings."""
+
+
+def write_pictures(
+    run_dir: Path, topomap: TopoMap, marking: Marking | None = None, which: Sequence[str] = PICTURES
+) -> list[Path]:
+    """The run's pictures named in `which`, from its tables, into `run_dir/plots/`."""
     plots = run_dir / "plots"
     plots.mkdir(exist_ok=True)
     corridors = _rows(run_dir, "corridors")
     groups = {r["corridor"]: r["grp"] for r in corridors}
     truth, tolerance = (marking.truth, marking.tolerance_m) if marking else (None, 0)
-    out = save_figure(map_figure(topomap, corridors, truth, tolerance_m=tolerance, issues=_rows(run_dir, "map_issues")), plots / "map")
-    out += save_figure(lengths_figure(_rows(run_dir, "corridor_lengths"), groups), plots / "lengths")
+    out: list[Path] = []
+    if "map" in which:
+        out += save_figure(
+            map_figure(topomap, corridors, truth, tolerance_m=tolerance, issues=_rows(run_dir, "map_issues")), plots / "map"
+        )
+    if "lengths" in which:
+        out += save_figure(lengths_figure(_rows(run_dir, "corridor_lengths"), groups), plots / "lengths")
     rounds = _rows(run_dir, "rounds")
-    if rounds:
+    if rounds and "bounds" in which:
         out += save_figure(bounds_figure(rounds), plots / "bounds")
-    posteriors = _rows(run_dir, "posteriors")
+    posteriors = _rows(run_dir, "posteriors") if "entropy" in which else []
     if posteriors:
         out += save_figure(entropy_figure(posteriors, _log_names(run_dir)), plots / "entropy")
     return out
@@ -209,9 +220,11 @@ def _shown(path: Path) -> str:
 
 
 def report_run(
-    run_dir: Path, result: LearnResult | None = None, truth_path: Path | None = None, tolerance_m: int | None = None
+    run_dir: Path, result: LearnResult | None = None, truth_path: Path | None = None, tolerance_m: int | None = None,
+    pictures: Sequence[str] = PICTURES,
 ) -> list[Path]:
-    """Everything of this stage for a run (the model exports need the LearnResult)."""
+    """Everything of this stage for a run (the model exports need the LearnResult);
+    `pictures`: those to draw (the others drawn already, as `learn` does during its check)."""
     topomap = result.pomdp.topomap if result is not None else run_map(run_dir)
     out = []
     if result is not None:
@@ -220,7 +233,7 @@ def report_run(
     if result is not None or not (run_dir / "map.mcap").exists():
         out.append(write_foxglove_map(run_dir / "map.mcap", topomap, _rows(run_dir, "corridors")))
     marking = _marking(run_dir, topomap, truth_path, tolerance_m)
-    out += write_pictures(run_dir, topomap, marking)
+    out += write_pictures(run_dir, topomap, marking, pictures)
     out.append(write_report(run_dir, marking))
     return out
 
