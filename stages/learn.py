@@ -6,6 +6,7 @@ same inputs, map and settings): a rerun changes nothing.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
@@ -120,6 +121,7 @@ def learn_reports(
     progress: Callable[[str], None] | None = None,
     force: bool = False,
     fixed_lengths: Mapping[str, int] | None = None,
+    started: float | None = None,
 ) -> LearnOutcome:
     """Learn from reports tables and write the tables into `out_dir`.
 
@@ -127,7 +129,11 @@ def learn_reports(
     one is bridged, a long one cuts the log into traces (`pipeline.learn.evidence`);
     `usage` says how much of each log was used. With `fixed_lengths` (corridor -> metres)
     the lengths are not learned but fixed, and only the sensor and actuator models are.
+    The map check that follows may take as long as the stage took until then, since
+    `started` (`time.perf_counter()`; default: now): the logs' ingest and discretising
+    included when `learn_inputs` did them.
     """
+    started = time.perf_counter() if started is None else started
     topomap = load_map(map_path)
     extra = [] if fixed_lengths is None else [f"fixed {sorted(fixed_lengths.items())}"]
     run_id = run_id_for(map_path, [file_digest(p) for p in report_paths] + extra, settings)
@@ -170,9 +176,8 @@ def learn_reports(
     early = ("lengths", "bounds", "entropy")
     with ThreadPoolExecutor(1) as painter:
         drawn = painter.submit(write_pictures, out_dir, topomap, None, early)
-        check = check_learned(
-            result.pomdp, result.params, logs, out_dir, run_id, settings, CheckSettings(budget_seconds=result.seconds)
-        )
+        budget = CheckSettings(budget_seconds=time.perf_counter() - started)
+        check = check_learned(result.pomdp, result.params, logs, out_dir, run_id, settings, budget)
         drawn.result()
     report_run(out_dir, result, pictures=[p for p in PICTURES if p not in early])
     # the stamp last: the directory is complete when it says this run
@@ -230,6 +235,7 @@ def learn_inputs(
 ) -> LearnOutcome:
     """Learn from any mix of logs and reports tables: logs are ingested into
     `out_dir/logs/` and discretised first, each stage skipped when its input is unchanged."""
+    started = time.perf_counter()
     topomap = load_map(map_path)  # a bad map fails before any log is read
     if any(not (p.is_file() and p.suffix == ".parquet") for p in inputs):
         check_memory_before_work(topomap, settings)  # and a budget that cannot hold it
@@ -244,7 +250,8 @@ def learn_inputs(
         reports.append(discretise_if_needed(ingested.directory, ingested.log_id, progress))
         release_arrow_memory()  # the log's batches: learning's peak need not sit on them
     outcome = learn_reports(
-        reports, map_path, out_dir, settings, progress=progress, force=force, fixed_lengths=fixed_lengths
+        reports, map_path, out_dir, settings, progress=progress, force=force, fixed_lengths=fixed_lengths,
+        started=started,
     )
     return replace(outcome, warnings=tuple(warnings), log_names=names)
 

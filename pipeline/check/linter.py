@@ -87,8 +87,9 @@ class CheckSettings:
     spur_nats: float = 3.0
     """Complexity of a new corridor (a length distribution more), nats."""
     budget_seconds: float | None = None
-    """Time the check may take (`growbw learn` gives it the learn's time): the shortlist
-    forward-scores candidates, most voted first, within half of it, EM the rest."""
+    """Time the check may take (`growbw learn` gives it the time the stage took before
+    it: ingest, discretising, learning): the shortlist forward-scores candidates, most
+    voted first, until 60 % of it, EM scores the rest until 90 %."""
     mismatch_bits: float = MISMATCH_BITS
     mismatch_samples: int = 6
     """Samples of the learned model's definite building the logs are compared with."""
