@@ -41,7 +41,7 @@ __all__ = [
 ]
 
 BATCH_ROWS = 2048
-KEEP_BYTES = 32 * 2**20
+KEEP_BYTES = 96 * 2**20
 """A log whose range data decodes to at most this is read from disk once, not three
 times; a longer one streams from disk on every pass, in bounded memory."""
 SCAN_COLUMNS = [
