@@ -429,8 +429,6 @@ def check_map(
     topomap = pomdp.topomap
     base = fit_map(topomap, pomdp.bounds, params, traces, settings, s.iterations)
     votes = collect_votes(base.pomdp, base.params, logs)
-    # the fit test first: it is always run, so the budget is what the edits may have
-    fit_test = definite_test(base.pomdp, base.params, traces, s.mismatch_samples, settings.seed, workers)
     deadline = None if s.budget_seconds is None else started + 0.6 * s.budget_seconds
     candidates = _shortlist(
         _structure_candidates(base.pomdp, votes, s, everything=True) + _bound_candidates(base, settings),
@@ -451,6 +449,7 @@ def check_map(
     findings = [f for f in ranked if f.evidence_bits >= s.threshold_bits]
 
     _, rate, _ = wall_openings(base)
+    fit_test = definite_test(base.pomdp, base.params, traces, s.mismatch_samples, settings.seed, workers)
     late = s.budget_seconds is not None and time.perf_counter() > started + 0.9 * s.budget_seconds
     mismatch = _mismatch(fit_test, base, fits, traces, settings, replace(s, mismatch_edits=1) if late else s, workers)
     if mismatch is not None:
