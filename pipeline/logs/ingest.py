@@ -148,13 +148,15 @@ class _Collected:
 _TABLE_OF_TYPE = {ODOMETRY: "odometry", LASER_SCAN: "scans", RANGE: "ranges"}
 
 
-def _stream_tables(log: LogReader, tmp: Path, progress: ProgressCallback) -> tuple[dict[str, TableStream], _Collected]:
+def _stream_tables(
+    log: LogReader, tmp: Path, progress: ProgressCallback, bulk: bool = True
+) -> tuple[dict[str, TableStream], _Collected]:
     """Stream the log's records into its tables in `tmp`, a batch at a time; returns them (not yet closed)."""
     streams = {n: TableStream(n, tmp / f"{n}.parquet") for n in log_tables(log.selection.sensor)[:2]}
     seen = _Collected()
     reported = 0
     try:
-        for item in log.columns({t: _BATCH_ROWS[n] for t, n in _TABLE_OF_TYPE.items()}, _BATCH_VALUES):
+        for item in log.columns({t: _BATCH_ROWS[n] for t, n in _TABLE_OF_TYPE.items()}, _BATCH_VALUES, bulk=bulk):
             _add(streams, seen, item)
             if log.messages_read // _PROGRESS_EVERY > reported:
                 reported = log.messages_read // _PROGRESS_EVERY
@@ -229,10 +231,13 @@ def log_id_of(digests: Mapping[str, str]) -> str:
     return digest_strings(f"{n}={d}" for n, d in sorted(digests.items()))[:16]
 
 
-def write_log_tables(log: LogReader, directory: Path, progress: ProgressCallback | None = None) -> LogTables:
+def write_log_tables(
+    log: LogReader, directory: Path, progress: ProgressCallback | None = None, *, bulk: bool = True
+) -> LogTables:
     """Stream the log's tables into `directory` (which exists); LogError if it lacks
-    odometry or range data once read."""
-    streams, seen = _stream_tables(log, directory, progress or (lambda _: None))
+    odometry or range data once read. `bulk=False` reads even a plain MCAP message by
+    message (`LogReader.columns`), as the bulk path's tests compare."""
+    streams, seen = _stream_tables(log, directory, progress or (lambda _: None), bulk)
     digests = {name: stream.close() for name, stream in streams.items()}
     _check_rows(log, streams)
     mounts, mount_warnings = _mounts_table(seen)

@@ -45,7 +45,7 @@ from pipeline.logs.source import (
 from pipeline.logs.types import TopicInfo
 from pipeline.logs.wire import FastReader
 
-__all__ = ["McapSource"]
+__all__ = ["McapSource", "McapFile", "chunk_records", "lost_chunk"]
 
 _RECORD_LIMIT = 1 << 30
 """The largest record read at all (mcap's default is 4 GiB): a chunk is a few MiB."""
@@ -76,7 +76,7 @@ def _mcap_summary(f: BinaryIO) -> Summary | None:
     return summary
 
 
-def _chunk_records(f: BinaryIO, index: ChunkIndex) -> list[Any]:
+def chunk_records(f: BinaryIO, index: ChunkIndex) -> list[Any]:
     """The records of the chunk `index` points at, read within its bounds; raises if damaged."""
     f.seek(index.chunk_start_offset)
     data = f.read(index.chunk_length)
@@ -91,7 +91,13 @@ def _chunk_records(f: BinaryIO, index: ChunkIndex) -> list[Any]:
     return breakup_chunk(chunk, validate_crc=True)
 
 
-class _McapFile:
+def lost_chunk(index: ChunkIndex, err: BaseException) -> str:
+    """How a damaged chunk is named in the warning: where it is, its time span and the error."""
+    start_s, end_s = index.message_start_time / 1e9, index.message_end_time / 1e9
+    return f"at byte {index.chunk_start_offset} ({start_s:.3f}-{end_s:.3f} s, {one_line(err)})"
+
+
+class McapFile:
     """One MCAP file: indexed (summary, chunk indexes) or read record by record."""
 
     def __init__(self, path: Path, notes: Notes) -> None:
@@ -155,19 +161,22 @@ class _McapFile:
         raw = self._indexed(topics) if self.summary is not None else self._stream(topics)
         yield from guarded(raw, None if self._cut_noted else self._notes, self.path.name)
 
-    def _indexed(self, topics: Mapping[str, str]) -> Iterator[RawMessage]:
+    def _indexed(
+        self, topics: Mapping[str, str], chunks: Iterable[ChunkIndex] | None = None, lost: list[str] | None = None
+    ) -> Iterator[RawMessage]:
         """By the chunk indexes, in log time order, one chunk in memory at a time (and those
-        that overlap it in time); a damaged chunk is skipped and noted."""
+        that overlap it in time); a damaged chunk is skipped and noted.
+
+        `chunks`: only these of the file's chunks (all by default); `lost`: where to note the
+        damaged ones, the caller then warning of them (by default a warning here, at the end)."""
         summary = self.summary
         assert summary is not None
-        wanted = {cid for cid, c in summary.channels.items() if c.topic in topics}
         queue: list[tuple[int, int, int, Any]] = [
-            (ci.message_start_time, ci.chunk_start_offset, -1, ci)
-            for ci in summary.chunk_indexes
-            if not ci.message_index_offsets or wanted & set(ci.message_index_offsets)
+            (ci.message_start_time, ci.chunk_start_offset, -1, ci) for ci in (self.chunks_of(topics) if chunks is None else chunks)
         ]
         heapq.heapify(queue)
-        lost: list[str] = []
+        wanted = self.wanted_channels(topics)
+        damaged: list[str] = [] if lost is None else lost
         while queue:
             _, offset, position, item = heapq.heappop(queue)
             if position >= 0:
@@ -175,17 +184,43 @@ class _McapFile:
                 yield self._raw(summary.schemas.get(channel.schema_id), channel, item, topics)
                 continue
             try:
-                records = _chunk_records(self._f, item)
+                records = chunk_records(self._f, item)
             except Exception as err:  # noqa: BLE001 - a damaged chunk makes mcap fail in many ways
-                lost.append(f"at byte {offset} ({item.message_start_time / 1e9:.3f}-{item.message_end_time / 1e9:.3f} s, {one_line(err)})")
+                damaged.append(lost_chunk(item, err))
                 continue
             for k, record in enumerate(records):
                 if isinstance(record, Message) and record.channel_id in wanted:
                     heapq.heappush(queue, (record.log_time, offset, k, record))
-        if lost:
-            self._notes.warnings.append(
-                f"{self.path.name}: {len(lost)} damaged chunk(s) skipped, their messages lost: {', '.join(lost)}"
-            )
+        if lost is None and damaged:
+            self._notes.warnings.append(self.damaged_warning(damaged))
+
+    def wanted_channels(self, topics: Collection[str]) -> set[int]:
+        """The ids of the channels of `topics` (indexed files only)."""
+        assert self.summary is not None
+        return {cid for cid, c in self.summary.channels.items() if c.topic in topics}
+
+    def chunks_of(self, topics: Collection[str]) -> list[ChunkIndex]:
+        """The chunk indexes that may hold messages of `topics` (indexed files only)."""
+        assert self.summary is not None
+        wanted = self.wanted_channels(topics)
+        return [ci for ci in self.summary.chunk_indexes if not ci.message_index_offsets or wanted & set(ci.message_index_offsets)]
+
+    def damaged_warning(self, lost: Sequence[str]) -> str:
+        return f"{self.path.name}: {len(lost)} damaged chunk(s) skipped, their messages lost: {', '.join(lost)}"
+
+    def indexed_messages(self, topics: Mapping[str, str], chunks: Iterable[ChunkIndex], lost: list[str]) -> Iterator[RawMessage]:
+        """The messages of some of the file's chunks as `messages` reads them (damaged
+        chunks noted in `lost`, for the caller to warn of)."""
+        return self._indexed(topics, chunks, lost)
+
+    def chunk_records(self, index: ChunkIndex) -> list[Any]:
+        """The records of a chunk as mcap breaks it up; raises if damaged."""
+        return chunk_records(self._f, index)
+
+    def read_chunk(self, index: ChunkIndex) -> bytes:
+        """The bytes of the chunk record `index` points at (fewer where the file ends)."""
+        self._f.seek(index.chunk_start_offset)
+        return self._f.read(index.chunk_length)
 
     def _stream(self, topics: Mapping[str, str]) -> Iterator[RawMessage]:
         """By mcap's NonSeekingReader (no summary: unfinished or cut); raises where the file is cut."""
@@ -195,6 +230,13 @@ class _McapFile:
 
     def _raw(self, schema: Schema | None, channel: Channel, message: Message, topics: Mapping[str, str]) -> RawMessage:
         """The message with its channel's decoders (made once per channel, then cached)."""
+        return RawMessage(channel.topic, message.log_time, message.data, *self.decoders(schema, channel, topics))
+
+    def decoders(
+        self, schema: Schema | None, channel: Channel, topics: Mapping[str, str]
+    ) -> tuple[Callable[[bytes], Any], FastReader | None]:
+        """The library's decoder and the fast reader (or None) of a channel; ValueError if
+        mcap_ros2 has no decoder for it."""
         decoders = self._decoders.get(channel.id)
         if decoders is None:
             decode = self._factory.decoder_for(channel.message_encoding, schema)
@@ -202,7 +244,7 @@ class _McapFile:
                 msg = f"no ROS 2 decoder for topic {channel.topic}"
                 raise ValueError(msg)
             decoders = self._decoders[channel.id] = (decode, _fast_reader(schema, channel, topics))
-        return RawMessage(channel.topic, message.log_time, message.data, *decoders)
+        return decoders
 
 
 def _fast_reader(schema: Schema | None, channel: Channel, topics: Mapping[str, str]) -> FastReader | None:
@@ -222,10 +264,10 @@ class McapSource:
 
     def __init__(self, files: Sequence[Path], container: str, notes: Notes) -> None:
         self.container = container
-        self._files: list[_McapFile] = []
+        self._files: list[McapFile] = []
         try:
             for path in files:
-                self._files.append(_McapFile(path, notes))
+                self._files.append(McapFile(path, notes))
         except OSError:
             self.close()
             raise
@@ -240,6 +282,13 @@ class McapSource:
     def messages(self, topics: Mapping[str, str]) -> Iterator[RawMessage]:
         for f in self._files:
             yield from f.messages(topics)
+
+    def indexed_file(self) -> McapFile | None:
+        """The one file of a plain `.mcap` log when it has a whole summary (what the bulk
+        path of `pipeline.logs.mcap_bulk` reads), else None."""
+        if self.container != "mcap" or len(self._files) != 1 or self._files[0].summary is None:
+            return None
+        return self._files[0]
 
     def close(self) -> None:
         for f in self._files:

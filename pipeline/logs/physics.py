@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter, defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,7 +35,16 @@ import numpy as np
 from pipeline.errors import LogError
 from pipeline.logs.types import LASER_SCAN, ODOMETRY, RANGE
 
-__all__ = ["Physics", "MAX_SPEED_MPS", "JUMP_SLACK_M", "MIN_KEPT"]
+__all__ = [
+    "Physics",
+    "MAX_SPEED_MPS",
+    "JUMP_SLACK_M",
+    "MIN_KEPT",
+    "STAMP_REASON",
+    "ODOMETRY_REASON",
+    "LASER_REASONS",
+    "RANGE_REASONS",
+]
 
 MAX_SPEED_MPS = 10.0
 """Faster than any robot that drives through corridors (they go 0.3-2 m/s)."""
@@ -44,6 +54,25 @@ MIN_KEPT = 0.5
 """A stream that keeps less than this fraction of its messages is not learned from."""
 
 _Row = tuple[Any, ...]
+
+STAMP_REASON = "a stamp that repeats or goes back in time"
+ODOMETRY_REASON = "a position, quaternion or velocity that is not finite"
+LASER_REASONS = (
+    "no beams",
+    "angles that are not finite",
+    "angle_increment 0",
+    "range limits that are not finite",
+    "range_min below 0",
+    "range_min > range_max",
+    "no beam within [range_min, range_max] (all NaN, inf, negative or out of limits)",
+)
+"""A scan's problems, in the order they are looked for (`pipeline.logs.bulk_kernels` numbers them from 1)."""
+RANGE_REASONS = (
+    "limits or field of view that are not finite",
+    "min_range > max_range",
+    "a range that is NaN or negative",
+)
+"""An echo's problems, in the order they are looked for."""
 
 
 @dataclass
@@ -61,36 +90,38 @@ class _Odometry:
 
 def _laser_problem(row: _Row) -> str | None:
     _, _, angle_min, angle_increment, range_min, range_max, ranges = row
+    no_beams, angles, increment, limits, below, crossed, none_within = LASER_REASONS
     if not len(ranges):
-        return "no beams"
+        return no_beams
     if not (math.isfinite(angle_min) and math.isfinite(angle_increment)):
-        return "angles that are not finite"
+        return angles
     if angle_increment == 0.0:
-        return "angle_increment 0"
+        return increment
     if not (math.isfinite(range_min) and math.isfinite(range_max)):
-        return "range limits that are not finite"
+        return limits
     if range_min < 0.0:
-        return "range_min below 0"
+        return below
     if range_min > range_max:
-        return "range_min > range_max"
+        return crossed
     n = len(ranges)
     for k in (n // 2, n // 4, (3 * n) // 4):  # one beam in range will do: most scans show it here
         if range_min <= ranges[k] <= range_max:
             return None
     beams = np.asarray(ranges)
     if not np.count_nonzero((beams >= range_min) & (beams <= range_max)):
-        return "no beam within [range_min, range_max] (all NaN, inf, negative or out of limits)"
+        return none_within
     return None
 
 
 def _range_problem(row: _Row) -> str | None:
     _, _, range_m, min_range, max_range, field_of_view = row
+    limits, crossed, no_echo = RANGE_REASONS
     if not (math.isfinite(min_range) and math.isfinite(max_range) and math.isfinite(field_of_view)):
-        return "limits or field of view that are not finite"
+        return limits
     if min_range > max_range:
-        return "min_range > max_range"
+        return crossed
     if math.isnan(range_m) or range_m < 0.0:
-        return "a range that is NaN or negative"
+        return no_echo
     return None
 
 
@@ -110,7 +141,7 @@ class Physics:
         self.read[topic] += 1
         problem = self._problem(msgtype, row)
         if problem is None and t_ns <= self._last_ns.get(topic, -1):
-            problem = "a stamp that repeats or goes back in time"
+            problem = STAMP_REASON
         if problem is not None:
             self.dropped[topic][problem] += 1
             return None
@@ -124,7 +155,7 @@ class Physics:
         if msgtype == ODOMETRY:
             # a sum of finite numbers is finite; an infinity or a NaN among them makes it not
             if not math.isfinite(row[1] + row[2] + row[3] + row[4] + row[5]):
-                return "a position, quaternion or velocity that is not finite"
+                return ODOMETRY_REASON
             return None
         if msgtype == LASER_SCAN:
             return _laser_problem(row)
@@ -151,6 +182,56 @@ class Physics:
         if state.shift_x_m or state.shift_y_m:
             return (row[0], x_m, y_m, *row[3:])
         return row
+
+    # ------------------------------------------------------------------ batches checked in bulk
+
+    def counted(self, topics: Sequence[str], topic: np.ndarray, codes: np.ndarray, reasons: Sequence[str]) -> None:
+        """Count a batch that `pipeline.logs.bulk_kernels` checked, as `check` would have row
+        by row: rows read per topic, and those dropped per reason, new reasons in the order
+        first met. `topic`: index into `topics` of each row; `codes`: 0 kept, k dropped for
+        `reasons[k - 1]`."""
+        for k, n in enumerate(np.bincount(topic, minlength=len(topics))):
+            if n:
+                self.read[topics[k]] += int(n)
+        dropped = np.flatnonzero(codes)
+        if not len(dropped):
+            return
+        keys = topic[dropped].astype(np.int64) * 256 + codes[dropped]
+        unique, first, counts = np.unique(keys, return_index=True, return_counts=True)
+        order = np.argsort(first)
+        for key, n in zip(unique[order].tolist(), counts[order].tolist(), strict=True):
+            self.dropped[topics[key // 256]][reasons[key % 256 - 1]] += n
+
+    def last_stamps(self, topics: Sequence[str]) -> np.ndarray:
+        """The last stamp kept on each topic (-1 before any), to carry through a kernel."""
+        return np.array([self._last_ns.get(t, -1) for t in topics], dtype=np.int64)
+
+    def keep_last_stamps(self, topics: Sequence[str], last_ns: np.ndarray) -> None:
+        for t, last in zip(topics, last_ns.tolist(), strict=True):
+            if last != self._last_ns.get(t, -1):
+                self._last_ns[t] = last
+
+    def odometry_state(self, topics: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+        """Each odometry topic's last kept pose and shift (x, y, shift x, shift y: shape
+        (topics, 4)) and its stamp, to carry through `bulk_kernels.odometry_checks`."""
+        states = [self._odometry.get(t) or _Odometry() for t in topics]
+        pose = np.array([(s.x_m, s.y_m, s.shift_x_m, s.shift_y_m) for s in states], dtype=np.float64).reshape(-1, 4)
+        return pose, np.array([s.t_ns for s in states], dtype=np.int64)
+
+    def keep_odometry_state(
+        self, topics: Sequence[str], pose: np.ndarray, t_ns: np.ndarray, kept: np.ndarray, jumps: Sequence[tuple[int, float, float]]
+    ) -> None:
+        """Take back what the kernel carried: the state of each topic that kept a row
+        (`kept`, per topic), and the jumps it took out, as (topic index, dx, dy)."""
+        for k, t in enumerate(topics):
+            if kept[k]:
+                state = self._odometry.setdefault(t, _Odometry())
+                state.x_m, state.y_m, state.shift_x_m, state.shift_y_m = pose[k].tolist()
+                state.t_ns = int(t_ns[k])
+        for k, dx, dy in jumps:
+            state = self._odometry[topics[k]]
+            state.jumps += 1
+            state.largest_m = max(state.largest_m, math.hypot(dx, dy))
 
     def warnings(self) -> list[str]:
         """What was dropped or repaired, one line per topic."""

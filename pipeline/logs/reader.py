@@ -46,10 +46,14 @@ from types import TracebackType
 from typing import Any
 
 from pipeline.errors import LogError
+from pipeline.logs.bulk_columns import bulk_columns
 from pipeline.logs.containers import detect_container, open_source
+from pipeline.logs.mcap_bulk import BulkPlan, bulk_plan
+from pipeline.logs.mcap_reader import McapSource
 from pipeline.logs.physics import Physics
-from pipeline.logs.convert import COLUMN_KINDS, RecordColumns, Row, column_builder, record_of, row_of
-from pipeline.logs.source import Notes, RawMessage, Source, one_line
+from pipeline.logs.convert import COLUMN_KINDS, RecordColumns, Row, column_builder, record_of
+from pipeline.logs.rows import checked_rows, tie_sorted, undecoded_warnings
+from pipeline.logs.source import Notes, Source, one_line
 from pipeline.logs.types import (
     BASE_FRAME,
     CONTAINERS,
@@ -217,39 +221,6 @@ def _counts(topics: Mapping[str, TopicInfo], names: Iterable[str]) -> str:
     return ", ".join(f"{n}: {topics[n].count} messages" for n in names)
 
 
-# --------------------------------------------------------------------------- order
-
-
-def _topic(raw: RawMessage) -> str:
-    return raw.topic
-
-
-def _tie_sorted(raw: Iterable[RawMessage]) -> Iterator[RawMessage]:
-    """Messages of equal log time ordered by topic, so every container gives one order.
-
-    Holds back one message (or the run of messages sharing its log time) at a time."""
-    held: RawMessage | None = None
-    ties: list[RawMessage] | None = None
-    for message in raw:
-        if held is not None and message.log_time_ns == held.log_time_ns:
-            if ties is None:
-                ties = [held]
-            ties.append(message)
-            continue
-        if ties is not None:
-            ties.sort(key=_topic)
-            yield from ties
-            ties = None
-        elif held is not None:
-            yield held
-        held = message
-    if ties is not None:
-        ties.sort(key=_topic)
-        yield from ties
-    elif held is not None:
-        yield held
-
-
 # --------------------------------------------------------------------------- the reader
 
 
@@ -293,13 +264,22 @@ class LogReader:
         for topic, msgtype, t_ns, row in self._rows():
             yield LogMessage(topic, t_ns, record_of(msgtype, row))
 
-    def columns(self, batch_rows: Mapping[str, int], batch_values: int = 1 << 22) -> Iterator[RecordColumns | LogMessage]:
+    def columns(
+        self, batch_rows: Mapping[str, int], batch_values: int = 1 << 22, *, bulk: bool = True
+    ) -> Iterator[RecordColumns | LogMessage]:
         """The records of `messages()` as columns: the odometry, laser or sonar records of
         one type come as a `RecordColumns` of `batch_rows[type]` rows (message type ->
         rows) as soon as that many are read, or as soon as their list fields hold
         `batch_values` values (a scan of 200,000 beams is 800 kB: memory follows the bytes,
         not the messages), the rest at the end; static transforms, few, come as
-        `LogMessage`s. Each type's rows are in time order."""
+        `LogMessage`s. Each type's rows are in time order.
+
+        A plain MCAP file with a whole summary is read in bulk (`pipeline.logs.bulk_columns`)
+        unless `bulk` is False: the same batches, a message at a time."""
+        plan = self._bulk_plan() if bulk else None
+        if plan is not None:
+            yield from self._bulk_columns(plan, batch_rows, batch_values)
+            return
         kinds = set(self.selection.kinds().values())
         builders = {t: column_builder(t) for t in COLUMN_KINDS if t in kinds}
         limits = {t: max(1, int(batch_rows[t])) for t in builders}
@@ -313,6 +293,23 @@ class LogReader:
             if builder.rows:
                 yield builder.take()
 
+    def _bulk_plan(self) -> BulkPlan | None:
+        indexed = self._source.indexed_file() if isinstance(self._source, McapSource) else None
+        return bulk_plan(indexed, self.selection.kinds()) if indexed is not None else None
+
+    def _bulk_columns(self, plan: BulkPlan, batch_rows: Mapping[str, int], batch_values: int) -> Iterator[RecordColumns | LogMessage]:
+        """`columns` in bulk, with the warnings and the refusal of `_rows`."""
+        failed = Counter[str]()
+        physics = Physics(self.path, plan.kinds)
+
+        def count(rows: int) -> None:
+            self.messages_read += rows
+
+        yield from bulk_columns(plan, physics, failed, self._notes, batch_rows, batch_values, count)
+        self._notes.warnings.extend(undecoded_warnings(failed))
+        self._notes.warnings.extend(physics.warnings())
+        physics.refuse_if_too_little()
+
     def _rows(self) -> Iterator[tuple[str, str, int, Row]]:
         """(topic, message type, t_ns, row) of each selected message that reads and passes
         the checks of `pipeline.logs.physics`, in time order; counts those that do not, for
@@ -323,24 +320,10 @@ class LogReader:
         kinds = self.selection.kinds()
         failed = Counter[str]()
         physics = Physics(self.path, kinds)
-        check = physics.check
-        for topic, log_time_ns, data, decode, fast in _tie_sorted(self._source.messages(kinds)):
-            msgtype = kinds[topic]
-            row = fast(data) if fast is not None else None
-            if row is None:
-                try:
-                    msg = decode(data)
-                except Exception:  # noqa: BLE001 - a damaged message is skipped and counted
-                    failed[topic] += 1
-                    continue
-                row = row_of(msgtype, msg)
-            t_ns = row[0] or log_time_ns
-            row = check(topic, msgtype, t_ns, row)
-            if row is None:
-                continue
+        for item in checked_rows(tie_sorted(self._source.messages(kinds)), kinds, physics, failed):
             self.messages_read += 1
-            yield topic, msgtype, t_ns, row
-        self._notes.warnings.extend(f"{n} messages on {t} could not be decoded, skipped" for t, n in failed.items())
+            yield item
+        self._notes.warnings.extend(undecoded_warnings(failed))
         self._notes.warnings.extend(physics.warnings())
         physics.refuse_if_too_little()
 

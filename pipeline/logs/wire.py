@@ -40,7 +40,7 @@ from rosbags.typesys import Stores, get_typestore
 from pipeline.logs.convert import planar_yaw
 from pipeline.logs.types import LASER_SCAN, ODOMETRY, RANGE
 
-__all__ = ["FastReader", "fast_reader"]
+__all__ = ["FastReader", "fast_reader", "cdr_layout"]
 
 FastReader = Callable[[bytes], tuple[Any, ...] | None]
 """A message's bytes -> its row, or None where the bytes are not plainly a standard message."""
@@ -241,3 +241,18 @@ def _node(definitions: Mapping[str, Any], desc: Any) -> Any:
         element, size = detail
         return (int(kind), _node(definitions, element), size)
     return (int(kind), tuple(detail))  # BASE: (type name, string bound)
+
+
+_CDR_LAYOUTS = {
+    _READERS[(ODOMETRY, "cdr", "humble")]: "odometry",
+    _READERS[(LASER_SCAN, "cdr", "humble")]: "laser",
+    _READERS[(RANGE, "cdr", "humble")]: "range",
+    _READERS[(RANGE, "cdr", "jazzy")]: "range_variance",
+}
+
+
+def cdr_layout(reader: FastReader | None) -> str | None:
+    """Which standard CDR layout a reader of `fast_reader` reads ("odometry", "laser",
+    "range", "range_variance"), for the bulk path's kernels (`pipeline.logs.bulk_kernels`);
+    None for no reader or a ROS 1 one."""
+    return _CDR_LAYOUTS.get(reader) if reader is not None else None
