@@ -36,12 +36,12 @@ _NS = 1_000_000_000
 
 @njit(cache=True, inline="always")
 def _u16(buf: np.ndarray, at: int) -> int:
-    return np.int64(buf[at]) | (np.int64(buf[at + 1]) << 8)
+    return int(np.int64(buf[at]) | (np.int64(buf[at + 1]) << 8))
 
 
 @njit(cache=True, inline="always")
 def _u32(buf: np.ndarray, at: int) -> int:
-    return np.int64(buf[at]) | (np.int64(buf[at + 1]) << 8) | (np.int64(buf[at + 2]) << 16) | (np.int64(buf[at + 3]) << 24)
+    return int(np.int64(buf[at]) | (np.int64(buf[at + 1]) << 8) | (np.int64(buf[at + 2]) << 16) | (np.int64(buf[at + 3]) << 24))
 
 
 @njit(cache=True, inline="always")
@@ -117,7 +117,7 @@ def _cdr_header(buf: np.ndarray, s: int, n: int) -> tuple[int, int]:
     end -1 where `wire._cdr_header` declines it."""
     if n < 16 or buf[s] != 0 or buf[s + 1] != 1 or buf[s + 2] != 0 or buf[s + 3] != 0:
         return 0, -1
-    sec = np.int64(buf[s + 4 : s + 8].view(np.int32)[0])
+    sec = int(buf[s + 4 : s + 8].view(np.int32)[0])
     stamp = sec * _NS + _u32(buf, s + 8)
     return stamp, _cdr_string(buf, s, n, 12)
 

@@ -186,7 +186,7 @@ def _read_group(plan: BulkPlan, chunks: Sequence[ChunkIndex], lost: list[str]) -
             return None
         parts.append((ci.chunk_start_offset, buf, channel[selected], times, start[selected], length[selected]))
     if len(parts) == 1:
-        offset, buf, channel, log_time, start, length = parts[0]
+        _, buf, channel, log_time, start, length = parts[0]
         order = np.lexsort((plan.topic_index[channel], log_time))
         return Group(buf, channel[order], log_time[order], start[order], length[order])
     bases = np.cumsum([0] + [len(p[1]) for p in parts[:-1]], dtype=np.int64)

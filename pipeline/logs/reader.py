@@ -300,7 +300,7 @@ class LogReader:
     def _bulk_columns(self, plan: BulkPlan, batch_rows: Mapping[str, int], batch_values: int) -> Iterator[RecordColumns | LogMessage]:
         """`columns` in bulk, with the warnings and the refusal of `_rows`."""
         failed = Counter[str]()
-        physics = Physics(self.path, plan.kinds)
+        physics = Physics(self.path, dict(plan.kinds))
 
         def count(rows: int) -> None:
             self.messages_read += rows
