@@ -43,12 +43,10 @@ from collections.abc import Collection, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pipeline.errors import LogError
-from pipeline.logs.bulk_columns import bulk_columns
 from pipeline.logs.containers import detect_container, open_source
-from pipeline.logs.mcap_bulk import BulkPlan, bulk_plan
 from pipeline.logs.mcap_reader import McapSource
 from pipeline.logs.physics import Physics
 from pipeline.logs.convert import COLUMN_KINDS, RecordColumns, Row, column_builder, record_of
@@ -72,6 +70,9 @@ from pipeline.logs.types import (
     TopicInfo,
     Transform,
 )
+
+if TYPE_CHECKING:
+    from pipeline.logs.mcap_bulk import BulkPlan
 
 __all__ = [
     "ODOMETRY",
@@ -294,11 +295,19 @@ class LogReader:
                 yield builder.take()
 
     def _bulk_plan(self) -> BulkPlan | None:
+        """How to read the log in bulk, if it is a plain MCAP file fit for it. The bulk path
+        (numba) is imported only here, so that opening a log stays cheap."""
         indexed = self._source.indexed_file() if isinstance(self._source, McapSource) else None
-        return bulk_plan(indexed, self.selection.kinds()) if indexed is not None else None
+        if indexed is None:
+            return None
+        from pipeline.logs.mcap_bulk import bulk_plan  # noqa: PLC0415
+
+        return bulk_plan(indexed, self.selection.kinds())
 
     def _bulk_columns(self, plan: BulkPlan, batch_rows: Mapping[str, int], batch_values: int) -> Iterator[RecordColumns | LogMessage]:
         """`columns` in bulk, with the warnings and the refusal of `_rows`."""
+        from pipeline.logs.bulk_columns import bulk_columns  # noqa: PLC0415
+
         failed = Counter[str]()
         physics = Physics(self.path, dict(plan.kinds))
 

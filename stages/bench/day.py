@@ -120,14 +120,24 @@ def learn_vs_anyreader(sizes: BenchSizes, workdir: Path, progress: Progress) -> 
         out.checks.append(Check(f"{sensor}: growbw learn / AnyReader loop ({messages} messages)", ratio, "x", "<= 2x", ratio <= 2.0))
         out.checks.append(Check(f"  {sensor}: growbw learn (s)", run.seconds, "s", "", None))
         out.checks.append(Check(f"  {sensor}: AnyReader loop (s)", reader_s, "s", "", None))
+        ingest_s = _ingest_seconds(log, workdir / f"ingest-{sensor}")
+        out.checks.append(Check(f"  {sensor}: growbw ingest / AnyReader loop", ingest_s / reader_s, "x", "", None))
         if sensor == "laser":
             out.checks.append(Check(
                 "laser: peak RSS of growbw learn, default budget", run.peak_rss_mb, "MiB",
                 f"<= {PEAK_LEARN_MB:.0f} MiB", run.peak_rss_mb <= PEAK_LEARN_MB,
             ))
-        out.figures[sensor] = {"messages": messages, "learn_s": run.seconds, "anyreader_s": reader_s,
+        out.figures[sensor] = {"messages": messages, "learn_s": run.seconds, "anyreader_s": reader_s, "ingest_s": ingest_s,
                                "peak_rss_mb": run.peak_rss_mb, "log_bytes": log.stat().st_size}
     return out
+
+
+def _ingest_seconds(log: Path, out_dir: Path) -> float:
+    """`growbw ingest LOG` in a fresh process (NaN if it fails), its output removed after."""
+    shutil.rmtree(out_dir, ignore_errors=True)
+    run = run_child([*growbw_command(), "ingest", str(log), "--out", str(out_dir)], ROOT)
+    shutil.rmtree(out_dir, ignore_errors=True)
+    return run.seconds if run.returncode == 0 else math.nan
 
 
 def nightly_spread(sizes: BenchSizes, workdir: Path, progress: Progress) -> Measurement:
