@@ -34,27 +34,27 @@ _MESSAGE = 5  # the MCAP opcode of a Message record
 _NS = 1_000_000_000
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _u16(buf: np.ndarray, at: int) -> int:
     return int(np.int64(buf[at]) | (np.int64(buf[at + 1]) << 8))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _u32(buf: np.ndarray, at: int) -> int:
     return int(np.int64(buf[at]) | (np.int64(buf[at + 1]) << 8) | (np.int64(buf[at + 2]) << 16) | (np.int64(buf[at + 3]) << 24))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _i64(buf: np.ndarray, at: int) -> int:
     return buf[at : at + 8].view(np.int64)[0]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _f64(buf: np.ndarray, at: int) -> float:
     return buf[at : at + 8].view(np.float64)[0]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _f32(buf: np.ndarray, at: int) -> np.float32:
     return buf[at : at + 4].view(np.float32)[0]
 
@@ -88,13 +88,13 @@ def scan_records(buf: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     return channel[:k], log_time[:k], start[:k], length[:k], True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _align(pos: int, size: int) -> int:
     """CDR alignment, counted from the end of the 4-byte encapsulation (`wire._cdr_align`)."""
     return 4 + ((pos - 4 + size - 1) & -size)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _cdr_string(buf: np.ndarray, s: int, n: int, pos: int) -> int:
     """The end (relative to the message start `s`) of the CDR string at `pos`, or -1 where
     `wire._cdr_string` declines it, or where it is not plain ASCII (left to the per-message path)."""
@@ -111,7 +111,7 @@ def _cdr_string(buf: np.ndarray, s: int, n: int, pos: int) -> int:
     return end
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _cdr_header(buf: np.ndarray, s: int, n: int) -> tuple[int, int]:
     """(stamp_ns, end of the frame id) of the std_msgs/Header a CDR message starts with;
     end -1 where `wire._cdr_header` declines it."""
@@ -122,7 +122,7 @@ def _cdr_header(buf: np.ndarray, s: int, n: int) -> tuple[int, int]:
     return stamp, _cdr_string(buf, s, n, 12)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _cdr_end(n: int, end: int) -> bool:
     """A CDR message may end in up to 3 bytes of padding, no more (`wire._cdr_end`)."""
     return end <= n <= end + 3
@@ -250,7 +250,9 @@ def gather_bytes(buf: np.ndarray, start: np.ndarray, length: np.ndarray) -> tupl
         offsets[i + 1] = offsets[i] + length[i]
     out = np.empty(offsets[m], np.uint8)
     for i in range(m):
-        out[offsets[i] : offsets[i + 1]] = buf[start[i] : start[i] + length[i]]
+        at, begin = offsets[i], start[i]
+        for j in range(length[i]):
+            out[at + j] = buf[begin + j]
     return offsets, out
 
 
