@@ -12,8 +12,11 @@ writing them, and ingesting them into Parquet tables.
 The rest is one module per concept: `types` (names and records), `convert` (messages to
 rows, records and columns), `wire` (the usual messages read straight from their bytes),
 `source` (the backend contract), and one backend per container (`mcap_reader`,
-`rosbags_reader`, `ros1_recovery`, `db3_recovery`). The entry points are imported when
-first used, so that importing a small module of this package stays cheap.
+`rosbags_reader`, `ros1_recovery`, `db3_recovery`). A plain MCAP file with a whole
+summary is ingested in bulk (`mcap_bulk`, `bulk_columns`, `bulk_kernels`: its chunks
+whole, compiled loops over their bytes, the same tables as message by message). The
+entry points are imported when first used, so that importing a small module of this
+package stays cheap.
 """
 
 from __future__ import annotations

@@ -33,6 +33,10 @@ concept, none importing this one:
 | `pipeline.logs.mcap_reader`    | MCAP by its index, or record by record when cut               |
 | `pipeline.logs.ros1_recovery`       | ROS 1 bags record by record, for cut or unindexed ones        |
 | `pipeline.logs.db3_recovery`   | sqlite3 storage by query, or page by page when cut            |
+| `pipeline.logs.rows`           | raw messages to checked rows, the order ties take             |
+| `pipeline.logs.mcap_bulk`      | a plain MCAP's chunks whole, in groups, in that order         |
+| `pipeline.logs.bulk_columns`   | `columns()` of such a file: kernels, physics, the same batches |
+| `pipeline.logs.bulk_kernels`   | the compiled loops of the bulk path (numba)                   |
 """
 
 from __future__ import annotations
