@@ -26,7 +26,7 @@ from pipeline.logs.ingest import write_log_tables
 from pipeline.logs.physics import JUMP_SLACK_M, MAX_SPEED_MPS
 from pipeline.logs.reader import open_log
 from pipeline.logs.writer import LogWriter
-from tests.helpers import SONARS, write_recording
+from tests.helpers import ACES, SONARS, write_recording
 
 Mangle = Callable[[int, str, bytes], bytes]
 
@@ -152,6 +152,13 @@ def test_the_project_s_own_writer_gives_the_same_tables(tmp_path: Path, declined
     """Its first chunk holds the schemas and channels too: mcap breaks that one up."""
     same_both_ways(write_recording(tmp_path / "log.mcap", "mcap", steps=6000, beams=361), tmp_path)
     assert not declined
+
+
+@pytest.mark.skipif(not (ACES / "bag" / "aces.mcap").is_file(), reason=f"{ACES}/bag is not here")
+def test_a_real_robot_s_log_gives_the_same_tables(tmp_path: Path) -> None:
+    """The ACES building's log (its bag's storage file, read as a plain MCAP)."""
+    result = same_both_ways(ACES / "bag" / "aces.mcap", tmp_path)
+    assert result["rows"]["scans"] > 400
 
 
 def test_chunks_that_overlap_in_time_give_the_order_of_the_per_message_path(tmp_path: Path, parts: list[str]) -> None:
