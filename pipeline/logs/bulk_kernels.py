@@ -45,8 +45,19 @@ def _u32(buf: np.ndarray, at: int) -> int:
 
 
 @njit(cache=True)
-def _i64(buf: np.ndarray, at: int) -> int:
-    return buf[at : at + 8].view(np.int64)[0]
+def _u64(buf: np.ndarray, at: int) -> np.uint64:
+    value = np.uint64(0)
+    for k in range(8):
+        value |= np.uint64(buf[at + k]) << np.uint64(8 * k)
+    return value
+
+
+@njit(cache=True)
+def _size(buf: np.ndarray, at: int) -> np.int64:
+    """A uint64 length, or -1 past 2**63 (no record is that long)."""
+    if buf[at + 7] >= 128:
+        return np.int64(-1)
+    return np.int64(_u64(buf, at))
 
 
 @njit(cache=True)
@@ -76,11 +87,11 @@ def scan_records(buf: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     while pos < n:
         if n - pos < 9 or buf[pos] != _MESSAGE:
             return channel[:k], log_time[:k], start[:k], length[:k], False
-        size = _i64(buf, pos + 1)
+        size = _size(buf, pos + 1)
         if size < 22 or size > n - pos - 9:
             return channel[:k], log_time[:k], start[:k], length[:k], False
         channel[k] = _u16(buf, pos + 9)
-        log_time[k] = buf[pos + 15 : pos + 23].view(np.uint64)[0]
+        log_time[k] = _u64(buf, pos + 15)
         start[k] = pos + 9 + 22
         length[k] = size - 22
         k += 1
@@ -117,7 +128,9 @@ def _cdr_header(buf: np.ndarray, s: int, n: int) -> tuple[int, int]:
     end -1 where `wire._cdr_header` declines it."""
     if n < 16 or buf[s] != 0 or buf[s + 1] != 1 or buf[s + 2] != 0 or buf[s + 3] != 0:
         return 0, -1
-    sec = int(buf[s + 4 : s + 8].view(np.int32)[0])
+    sec = _u32(buf, s + 4)
+    if sec >= 1 << 31:  # int32
+        sec -= 1 << 32
     stamp = sec * _NS + _u32(buf, s + 8)
     return stamp, _cdr_string(buf, s, n, 12)
 
