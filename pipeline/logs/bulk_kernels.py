@@ -53,11 +53,11 @@ def _u64(buf: np.ndarray, at: int) -> np.uint64:
 
 
 @njit(cache=True)
-def _size(buf: np.ndarray, at: int) -> np.int64:
+def _size(buf: np.ndarray, at: int) -> int:
     """A uint64 length, or -1 past 2**63 (no record is that long)."""
     if buf[at + 7] >= 128:
-        return np.int64(-1)
-    return np.int64(_u64(buf, at))
+        return -1
+    return int(np.int64(_u64(buf, at)))
 
 
 @njit(cache=True)
