@@ -121,7 +121,6 @@ def learn_reports(
     progress: Callable[[str], None] | None = None,
     force: bool = False,
     fixed_lengths: Mapping[str, int] | None = None,
-    started: float | None = None,
 ) -> LearnOutcome:
     """Learn from reports tables and write the tables into `out_dir`.
 
@@ -129,11 +128,10 @@ def learn_reports(
     one is bridged, a long one cuts the log into traces (`pipeline.learn.evidence`);
     `usage` says how much of each log was used. With `fixed_lengths` (corridor -> metres)
     the lengths are not learned but fixed, and only the sensor and actuator models are.
-    The map check that follows may take as long as the stage took until then, since
-    `started` (`time.perf_counter()`; default: now): the logs' ingest and discretising
-    included when `learn_inputs` did them.
+    The map check that follows may take as long as learning did (reading the reports,
+    the search, its tables).
     """
-    started = time.perf_counter() if started is None else started
+    started = time.perf_counter()
     topomap = load_map(map_path)
     extra = [] if fixed_lengths is None else [f"fixed {sorted(fixed_lengths.items())}"]
     run_id = run_id_for(map_path, [file_digest(p) for p in report_paths] + extra, settings)
@@ -235,7 +233,6 @@ def learn_inputs(
 ) -> LearnOutcome:
     """Learn from any mix of logs and reports tables: logs are ingested into
     `out_dir/logs/` and discretised first, each stage skipped when its input is unchanged."""
-    started = time.perf_counter()
     topomap = load_map(map_path)  # a bad map fails before any log is read
     if any(not (p.is_file() and p.suffix == ".parquet") for p in inputs):
         check_memory_before_work(topomap, settings)  # and a budget that cannot hold it
@@ -250,8 +247,7 @@ def learn_inputs(
         reports.append(discretise_if_needed(ingested.directory, ingested.log_id, progress))
         release_arrow_memory()  # the log's batches: learning's peak need not sit on them
     outcome = learn_reports(
-        reports, map_path, out_dir, settings, progress=progress, force=force, fixed_lengths=fixed_lengths,
-        started=started,
+        reports, map_path, out_dir, settings, progress=progress, force=force, fixed_lengths=fixed_lengths
     )
     return replace(outcome, warnings=tuple(warnings), log_names=names)
 

@@ -87,9 +87,10 @@ class CheckSettings:
     spur_nats: float = 3.0
     """Complexity of a new corridor (a length distribution more), nats."""
     budget_seconds: float | None = None
-    """Time the check may take (`growbw learn` gives it the time the stage took before
-    it: ingest, discretising, learning): the shortlist forward-scores candidates, most
-    voted first, until 60 % of it, EM scores the rest until 90 %."""
+    """Time the check may take (`growbw learn` gives it the time its learning took: the
+    reports read, the search, the tables): the shortlist forward-scores candidates, most
+    voted first, until 60 % of it, EM scores the rest until 90 % (three always are), then
+    the fit test."""
     mismatch_bits: float = MISMATCH_BITS
     mismatch_samples: int = 6
     """Samples of the learned model's definite building the logs are compared with."""
