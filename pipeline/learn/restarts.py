@@ -298,8 +298,8 @@ def learn_robust(
     scored: dict[tuple[tuple[str, int], ...], float] = {}
 
     def take(start: Mapping[str, float] | None) -> None:
-        started = time.perf_counter()
         run = runs.take(start)
+        started = time.perf_counter()
         result = dataclasses.replace(run.result, settings=settings)
         if progress is not None:
             for line in run.said:
@@ -346,8 +346,8 @@ def learn_robust(
         first = records[0].lengths
         if constraints.n_constraints and not constraints.satisfied(first):
             pending.append(_closed({g: float(v) for g, v in first.items()}, constraints, ranges))
-        if drawn and (_key(drawn[0]) in tried or any(_key(drawn[0]) == _key(p) for p in pending)):
-            runs.drop(drawn[0])  # the search passes over it: the default start's answer
+        if drawn and _key(drawn[0]) in tried:
+            runs.drop(drawn[0])  # the default start's answer: the search passes over it
         following: list[dict[str, float]] = []
         while len(results) < settings.starts and not _confirmed(records):
             start = following.pop(0) if following else next_start()
