@@ -102,6 +102,12 @@ class LearnOutcome:
         return "\n".join(lines)
 
 
+CHECK_BUDGET_FLOOR_S = 5.0
+"""The map check's budget however fast learning was: on a short log the shortlist's
+forward scores, cheap, are what a budget of learning's second or two would cut first
+(a re-headed corridor on koenig96 went unscored that way)."""
+
+
 def run_id_for(map_path: Path, input_digests: Sequence[str], settings: LearnSettings) -> str:
     """Identity of a run: map and input contents plus every setting, hashed."""
     return digest_strings([file_digest(map_path), *sorted(input_digests), repr(settings)])[:16]
@@ -129,7 +135,7 @@ def learn_reports(
     `usage` says how much of each log was used. With `fixed_lengths` (corridor -> metres)
     the lengths are not learned but fixed, and only the sensor and actuator models are.
     The map check that follows may take as long as learning did (reading the reports,
-    the search, its tables).
+    the search, its tables), at least CHECK_BUDGET_FLOOR_S.
     """
     started = time.perf_counter()
     topomap = load_map(map_path)
@@ -174,7 +180,7 @@ def learn_reports(
     early = ("lengths", "bounds", "entropy")
     with ThreadPoolExecutor(1) as painter:
         drawn = painter.submit(write_pictures, out_dir, topomap, None, early)
-        budget = CheckSettings(budget_seconds=time.perf_counter() - started)
+        budget = CheckSettings(budget_seconds=max(time.perf_counter() - started, CHECK_BUDGET_FLOOR_S))
         check = check_learned(result.pomdp, result.params, logs, out_dir, run_id, settings, budget)
         drawn.result()
     report_run(out_dir, result, pictures=[p for p in PICTURES if p not in early])
