@@ -146,8 +146,8 @@ def _sonar_rays(batch: pa.RecordBatch, mounts: dict, first_id: int) -> RayBatch:
     )
 
 
-BATCH_RAYS = 1 << 18
-"""Rays a batch at most (a ray takes about 80 bytes while a batch is converted: 20 MB)."""
+BATCH_RAYS = 1 << 20
+"""Rays a batch at most (a ray takes about 80 bytes while a batch is converted)."""
 
 
 def _batch_rows(table: pq.ParquetFile) -> int:
