@@ -442,16 +442,16 @@ def check(
     run_dir: Annotated[Path, typer.Argument(help="a learned run's directory")],
     map_path: Annotated[Path | None, typer.Option("--map", dir_okay=False, help="the map the run learned with, as written (default: RUN/map.yaml)")] = None,
     fix: Annotated[Path | None, typer.Option("--fix", dir_okay=False, help="write the map with the findings' edits applied here (comments kept)")] = None,
-    threshold: Annotated[float | None, typer.Option(help="evidence a finding needs, bits (default: calibrated on correct maps)")] = None,
+    threshold: Annotated[float | None, typer.Option(help="evidence every finding needs, bits (default: each kind's, calibrated on correct maps: 5, 8 for extra_opening)")] = None,
     catalog: CatalogOption = DEFAULT_CATALOG,
 ) -> None:
     """Where the map disagrees with the logs RUN learned from: ranked findings with the edit
     that would fix each, written to RUN/map_issues.parquet; exit 1 with findings, 0 when
     the map fits, 2 on bad input."""
-    from pipeline.check import CheckSettings, THRESHOLD_BITS, format_findings
+    from pipeline.check import CheckSettings, format_findings
     from stages.check import check_run
 
-    settings = CheckSettings(threshold_bits=THRESHOLD_BITS if threshold is None else threshold)
+    settings = CheckSettings(threshold_bits=threshold)
     outcome = check_run(run_dir, map_path, fix, settings)
     register(catalog, run_dir)
     typer.echo(format_findings(outcome.result))

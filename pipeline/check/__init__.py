@@ -12,14 +12,15 @@ from pipeline.check.findings import (
 )
 from pipeline.check.linter import (
     MISMATCH_BITS,
-    THRESHOLD_BITS,
     CheckSettings,
     check_map,
     with_threshold,
 )
+from pipeline.check.thresholds import KIND_THRESHOLD_BITS, THRESHOLD_BITS, needs_bits
 
 __all__ = [
     "KINDS",
+    "KIND_THRESHOLD_BITS",
     "MISMATCH_BITS",
     "THRESHOLD_BITS",
     "CheckResult",
@@ -30,6 +31,7 @@ __all__ = [
     "edited_map",
     "format_findings",
     "map_issues_table",
+    "needs_bits",
     "one_line",
     "with_threshold",
     "write_fixed_map",

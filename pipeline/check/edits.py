@@ -181,16 +181,21 @@ class DropSketch(MapEdit):
 
 @dataclass(frozen=True)
 class RelaxBounds(MapEdit):
-    """Remove a hard bound (`min_m` or `max_m`) the logs contradict."""
+    """Remove a hard bound (`min_m` or `max_m`) the logs contradict, from the corridor
+    and from the others of its equal-length group, `also` (their length is one: a bound
+    left on any of them still holds the group)."""
 
     corridor: str
     key: str
+    also: tuple[str, ...] = ()
 
     def apply(self, spec: Spec) -> None:
-        spec["corridors"][self.corridor].pop(self.key, None)
+        for name in (self.corridor, *self.also):
+            spec["corridors"][name].pop(self.key, None)
 
     def describe(self) -> str:
-        return f"remove the {self.key} of corridor {self.corridor}"
+        others = f" and of {', '.join(self.also)}, of equal length" if self.also else ""
+        return f"remove the {self.key} of corridor {self.corridor}{others}"
 
 
 def edited_map(topomap: TopoMap, edits: Sequence[MapEdit]) -> TopoMap:

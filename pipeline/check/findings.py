@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import pyarrow as pa
 
 from pipeline.check.edits import MapEdit
+from pipeline.check.thresholds import describe_threshold
 from pipeline.tables import make_table
 
 __all__ = ["KINDS", "CheckResult", "Finding", "format_findings", "map_issues_table", "one_line"]
@@ -44,7 +45,8 @@ class CheckResult:
     findings: tuple[Finding, ...]
     candidates: tuple[Finding, ...]
     unused_corridors: tuple[str, ...]
-    threshold_bits: float
+    threshold_bits: float | None
+    """The threshold every finding needed; None: each kind's calibrated one."""
     nats_per_step: float
     wall_open_rate: float
     """How often the side sensors report an opening beside the map's walls (learned)."""
@@ -102,7 +104,7 @@ def format_findings(result: CheckResult, rows: Sequence[Finding] | None = None) 
             )
             lines.append(f"{'':>6}{f.detail}")
     else:
-        lines.append(f"the map fits the logs: no finding above {result.threshold_bits:g} bits")
+        lines.append(f"the map fits the logs: no finding above {describe_threshold(result.threshold_bits)}")
     if result.unused_corridors:
         lines.append(
             "information: never traversed, so no evidence either way: "

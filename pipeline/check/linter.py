@@ -10,8 +10,12 @@
    against the map as it is given the same iterations (`pipeline.check.evidence`), in bits.
    A corridor's `sketch_m` is a prior, not structure: its evidence is the Bayes factor of
    the learned lengths under a uniform prior against under the sketch's.
-3. Findings are the edits above the threshold, strongest first, one per place.
-4. `map_mismatch`: the learned model explains the logs better than its definite building
+3. A model learned against a map broken at one place may have folded the logs onto part
+   of the map, leaving regions never visited, where neither votes nor warm-started
+   scores see the break. When no edit reached the threshold warm, the edits at the edge
+   of such a fold are scored again with their maps learned afresh (`_fold_candidates`).
+4. Findings are the edits above the threshold, strongest first, one per place.
+5. `map_mismatch`: the learned model explains the logs better than its definite building
    (one length per corridor, actions as reliable as the factory's) by more than it explains
    its own samples of that building so, by `MISMATCH_BITS` (`pipeline.check.fit`), with
    the map as it is and with the best single edit.
@@ -48,8 +52,10 @@ from pipeline.check.evidence import (
 )
 from pipeline.check.findings import CheckResult, Finding
 from pipeline.check.fit import DEFINITE_SPREAD_M, DefiniteTest, definite_test
+from pipeline.check.thresholds import needs_bits
 from pipeline.check.votes import Votes, collect_votes
 from pipeline.errors import MapError
+from pipeline.learn import grow_bw
 from pipeline.learn.estep import default_workers
 from pipeline.learn.inference import model_arrays
 from pipeline.model.params import (
@@ -65,10 +71,7 @@ from pipeline.model.topomap import Heading, TopoMap
 from pipeline.model.traces import Trace
 from pipeline.settings import LearnSettings
 
-__all__ = ["MISMATCH_BITS", "THRESHOLD_BITS", "CheckSettings", "check_map"]
-
-THRESHOLD_BITS = 10.0
-"""Evidence a finding needs; set from the false alarms on correct maps (README)."""
+__all__ = ["MISMATCH_BITS", "CheckSettings", "check_map", "with_threshold"]
 
 MISMATCH_BITS = 5.0
 """Evidence `map_mismatch` needs: what the logs gain from the learned model over its
@@ -80,7 +83,9 @@ class CheckSettings:
     """iterations: EM iterations per scored map; max_candidates: edits scored at most;
     min_votes: expected count a vote needs to propose an edit."""
 
-    threshold_bits: float = THRESHOLD_BITS
+    threshold_bits: float | None = None
+    """Evidence every finding needs, bits; None: each kind's calibrated threshold
+    (`pipeline.check.thresholds`)."""
     iterations: int = 3
     max_candidates: int = 10
     min_votes: float = 1.0
@@ -89,13 +94,16 @@ class CheckSettings:
     budget_seconds: float | None = None
     """Time the check may take (`growbw learn` gives it the time its learning took: the
     reports read, the search, the tables): the shortlist forward-scores candidates, most
-    voted first, until 60 % of it, EM scores the rest until 90 % (three always are), then
-    the fit test."""
+    voted first, until 60 % of it, EM scores the rest until 90 % (three always are; until
+    40 % where a fold's edits are to be learned afresh, which start until 90 % and are
+    abandoned at 100 %), then the fit test."""
     mismatch_bits: float = MISMATCH_BITS
     mismatch_samples: int = 6
     """Samples of the learned model's definite building the logs are compared with."""
     mismatch_edits: int = 3
     """The best single edits each of which must leave the mismatch standing."""
+    fold_candidates: int = 12
+    """Edits at the edge of a fold learned afresh at most (`_fold_candidates`)."""
 
 
 @dataclass(frozen=True)
@@ -187,34 +195,53 @@ def _reheadings(topomap: TopoMap, node: str, side: Heading) -> list[tuple[Headin
     return out
 
 
+def _relaxed_bounds(pomdp: Pomdp, edit: RelaxBounds, settings: LearnSettings) -> dict[str, LengthBounds]:
+    """The bounds a group gets with `edit`: a max_m dropped lets it grow 12 m past the
+    old bound (open-ended); a min_m dropped lets it go down to the settings' min_m."""
+    b = pomdp.bounds[pomdp.topomap.group_of(edit.corridor).name]
+    if edit.key == "max_m":
+        return {edit.corridor: LengthBounds(b.lmin, min(settings.cap_m, b.lmax + 12), open_ended=True)}
+    return {edit.corridor: LengthBounds(settings.min_m, b.lmax, b.open_ended)}
+
+
+def _holding(topomap: TopoMap, corridor: str, key: str) -> tuple[str, ...]:
+    """The other corridors of `corridor`'s equal-length group with a `key` bound."""
+    return tuple(
+        name for name in topomap.group_of(corridor).corridors
+        if name != corridor and getattr(topomap.corridors[name], key) is not None
+    )
+
+
 def _bound_candidates(fit: Fit, settings: LearnSettings) -> list[_Candidate]:
-    """A hard bound the learned lengths pile up against; and, once per length group, a hard
-    max_m they stay below (a learner held below the true length may settle on a shorter one
-    and explain the longer passes by stalls, so that nothing presses on the bound)."""
+    """Once per length group and bound: a hard bound the learned lengths pile up against,
+    or a hard max_m they stay below (a learner held below the true length may settle on a
+    shorter one and explain the longer passes by stalls, so that nothing presses on the
+    bound)."""
     out = []
     topomap, pomdp = fit.pomdp.topomap, fit.pomdp
-    below: set[str] = set()
+    relaxed: set[tuple[str, str]] = set()  # an edit relaxes its whole group
     for name, c in topomap.corridors.items():
         group = topomap.group_of(name)
         b = pomdp.bounds[group.name]
         pmf = np.asarray(fit.params.lengths[group.name], dtype=float)
-        if c.max_m is not None and not b.open_ended and b.lmax == c.max_m:
+        if c.max_m is not None and not b.open_ended and b.lmax == c.max_m and (group.name, "max_m") not in relaxed:
             pressed = pmf[-1] > 0.3
-            if not pressed and group.name in below:
-                continue
-            below.add(group.name)
-            new = LengthBounds(b.lmin, min(settings.cap_m, b.lmax + 12), open_ended=True)
+            relaxed.add((group.name, "max_m"))
+            edit = RelaxBounds(name, "max_m", _holding(topomap, name, "max_m"))
             out.append(_Candidate(
-                "length_conflict", name, None, RelaxBounds(name, "max_m"), (100.0 if pressed else 0.0) + float(pmf[-1]),
+                "length_conflict", name, None, edit, (100.0 if pressed else 0.0) + float(pmf[-1]),
                 f"the learned length of {name} " + ("presses against" if pressed else "is held by")
                 + f" its max_m {c.max_m} (p = {pmf[-1]:.2f} at the bound)",
-                frozenset({(name, "max_m")}), relaxed={name: new}))
-        if c.min_m is not None and b.lmin == c.min_m and pmf[0] > 0.3 and c.min_m > settings.min_m:
-            new = LengthBounds(settings.min_m, b.lmax, b.open_ended)
+                frozenset({(name, "max_m")}), relaxed=_relaxed_bounds(pomdp, edit, settings)))
+        if (c.min_m is not None and b.lmin == c.min_m and pmf[0] > 0.3 and c.min_m > settings.min_m
+                and (group.name, "min_m") not in relaxed):
+            relaxed.add((group.name, "min_m"))
+            edit = RelaxBounds(name, "min_m", _holding(topomap, name, "min_m"))
             out.append(_Candidate(
-                "length_conflict", name, None, RelaxBounds(name, "min_m"), 100.0 + float(pmf[0]),
+                "length_conflict", name, None, edit, 100.0 + float(pmf[0]),
                 f"the learned length of {name} presses against its min_m {c.min_m} "
-                f"(p = {pmf[0]:.2f} at the bound)", frozenset({(name, "min_m")}), relaxed={name: new}))
+                f"(p = {pmf[0]:.2f} at the bound)", frozenset({(name, "min_m")}),
+                relaxed=_relaxed_bounds(pomdp, edit, settings)))
     return out
 
 
@@ -274,6 +301,131 @@ def _score(
         candidate.kind, candidate.place, candidate.side.name if candidate.side is not None else None,
         bits, candidate.detail, candidate.edit.describe(), candidate.edit, candidate.sites,
     ), fit
+
+
+def _fold_edge(topomap: TopoMap, corridor_steps: np.ndarray) -> dict[str, int]:
+    """The nodes near where corridors the learned model drove meet corridors it never
+    drove, each with its distance in corridors from that meeting (0 or 1).
+
+    A model learned against a map broken at one place can fold the logs onto part of the
+    map (a re-headed corridor cuts a straight hallway in two; a max_m too short leaves the
+    far half with nowhere to be), so that whole regions are never visited and the votes
+    and warm-started scores see nothing wrong where the map is. The break is then at the
+    fold's edge, or a corridor into the region never visited."""
+    index = {name: k for k, name in enumerate(topomap.corridors)}
+    driven = {name: corridor_steps[k] >= 1.0 for name, k in index.items()}
+    edge = {
+        node: 0 for node in topomap.nodes
+        if len({driven[c] for c in topomap.exits(node).values()}) == 2
+    }
+    for node in list(edge):
+        for c in topomap.exits(node).values():
+            corridor = topomap.corridors[c]
+            if not driven[c]:
+                edge.setdefault(corridor.end if corridor.start == node else corridor.start, 1)
+    return edge
+
+
+_FOLD_ORDER = {SetHeading: 0, RelaxBounds: 0, AddSpur: 1, RemoveCorridor: 1, AddOpening: 2, RemoveOpening: 2}
+"""Which edits to learn afresh first: those that change where the corridors go (what
+folds a model) before those that change only what the sensors should see."""
+
+
+def _fold_candidates(
+    candidates: Sequence[_Candidate], topomap: TopoMap, corridor_steps: np.ndarray, most: int
+) -> list[_Candidate]:
+    """The edits that touch a fold's edge, and the hard bounds, in the order worth
+    learning them afresh: structure first, nearest the edge first, then by votes."""
+    edge = _fold_edge(topomap, corridor_steps)
+    if not edge:
+        return []
+
+    def distance(c: _Candidate) -> int | None:
+        if isinstance(c.edit, RelaxBounds):
+            return 0
+        near = [edge[n] for n, _ in c.sites if n in edge]
+        return min(near) if near else None
+
+    touching = {c.edit: (d, c) for c in candidates if (d := distance(c)) is not None and _valid(topomap, c.edit)}
+    ranked = sorted(touching.values(), key=lambda dc: (_FOLD_ORDER.get(type(dc[1].edit), 3), dc[0], -dc[1].votes))
+    return [c for _, c in ranked[:most]]
+
+
+def _valid(topomap: TopoMap, edit: MapEdit) -> bool:
+    """A re-heading onto a side that is taken is no edit (the others are checked when built)."""
+    if not isinstance(edit, SetHeading):
+        return True
+    try:
+        _candidate_map(topomap, edit)
+    except MapError:
+        return False
+    return True
+
+
+class _OutOfTime(Exception):
+    """A fresh learn still going when the check's budget ran out."""
+
+
+def _fresh_fit(
+    topomap: TopoMap, traces: Sequence[Trace], settings: LearnSettings, s: CheckSettings, until: float | None = None,
+) -> Fit:
+    """The map learned from scratch (one GROW-BW run, as `learn` starts, to a looser
+    tolerance), then given the same few EM iterations every scored map gets; `_OutOfTime`
+    at a round's end past `until` (a perf_counter time)."""
+
+    def on_time(_: str) -> None:
+        if until is not None and time.perf_counter() > until:
+            raise _OutOfTime
+
+    quick = replace(settings, tol=max(settings.tol, 0.1), iterations=min(settings.iterations, 20))
+    learned = grow_bw.learn(topomap, traces, quick, progress=on_time)
+    return fit_map(topomap, learned.pomdp.bounds, learned.params, traces, settings, s.iterations)
+
+
+def _score_fold(
+    folded: Sequence[_Candidate], base: Fit, traces: Sequence[Trace], settings: LearnSettings,
+    s: CheckSettings, start_until: float | None, until: float | None, workers: int,
+) -> list[tuple[Finding, Fit]]:
+    """The fold's candidate edits scored with their maps learned afresh, `workers` at a
+    time (waves start until `start_until`, a learn is abandoned past `until`), against
+    the better of the run's model and the map as it is learned afresh alike (so that a
+    fresh start's luck is not credited to an edit; it is learned beside the first edit)."""
+    topomap = base.pomdp.topomap
+
+    def learn_afresh(candidate: _Candidate | None) -> Fit | None:
+        try:
+            new_map = topomap if candidate is None else edited_map(topomap, [candidate.edit])
+            return _fresh_fit(new_map, traces, settings, s, until)
+        except (MapError, _OutOfTime):
+            return None
+
+    tasks: list[_Candidate | None] = [None, *folded]
+    fitted: list[tuple[_Candidate, Fit]] = []
+    reference: float | None = None
+    for k in range(0, len(tasks), workers):
+        if start_until is not None and time.perf_counter() > start_until:
+            break
+        wave = tasks[k : k + workers]
+        for task, fit in zip(wave, map_threads(learn_afresh, wave, workers), strict=True):
+            if task is None:
+                reference = None if fit is None else max(base.score, fit.score)
+            elif fit is not None:
+                fitted.append((task, fit))
+        if reference is None:  # the map as it is could not be learned afresh in time
+            return []
+    if reference is None:
+        return []
+    return [(_fresh_finding(c, fit, reference), fit) for c, fit in fitted]
+
+
+def _fresh_finding(candidate: _Candidate, fit: Fit, reference: float) -> Finding:
+    """The candidate's finding from its map learned afresh, against `reference` (nats)."""
+    bits = (fit.score - reference - candidate.complexity_nats) * BITS
+    return Finding(
+        candidate.kind, candidate.place, candidate.side.name if candidate.side is not None else None,
+        bits, candidate.detail + " (the edited map learned afresh)", candidate.edit.describe(),
+        candidate.edit, candidate.sites,
+    )
 
 
 def _candidate_map(topomap: TopoMap, edit: MapEdit) -> TopoMap:
@@ -397,6 +549,41 @@ def _mismatch(
     )
 
 
+def _given_stronger(
+    findings: Sequence[Finding], fit_of: dict[MapEdit, Fit], base: Fit, traces: Sequence[Trace],
+    settings: LearnSettings, s: CheckSettings,
+) -> list[Finding]:
+    """The findings, each after the first scored again on the map with the stronger
+    findings' edits applied, and kept where it still reaches its threshold.
+
+    Every edit was scored on the map as it is, whose model a break may have bent
+    elsewhere too (a max_m too short makes a door beyond it look walled); given the
+    stronger edits, an effect of the break no longer counts as a finding of its own, and
+    `--fix` applies only edits that still explain something once the others are made."""
+    kept = list(findings[:1])
+    top = findings[0].edit if findings else None
+    current = fit_of[top] if top is not None and top in fit_of else base
+    applied = [top] if top is not None and top in fit_of else []
+    for f in findings[1:]:
+        if f.edit is None or f.edit not in fit_of:  # a sketch: a prior, not the structure
+            kept.append(f)
+            continue
+        try:
+            new_map = edited_map(base.pomdp.topomap, [*applied, f.edit])
+        except MapError:
+            continue
+        relaxed = _relaxed_bounds(current.pomdp, f.edit, settings) if isinstance(f.edit, RelaxBounds) else None
+        bounds, params = carry_over(current.pomdp, current.params, new_map, settings, relaxed)
+        fit = fit_map(new_map, bounds, params, traces, settings, s.iterations)
+        complexity = s.spur_nats if isinstance(f.edit, AddSpur) else 0.0
+        bits = (fit.score - current.score - complexity) * BITS
+        if bits >= needs_bits(f.kind, s.threshold_bits):
+            kept.append(replace(f, evidence_bits=bits, detail=f"{f.detail} ({bits:.0f} bits given the edits above)"))
+            applied.append(f.edit)
+            current = fit
+    return kept
+
+
 def _distinct(findings: Sequence[Finding]) -> list[Finding]:
     """Strongest first; a finding whose sites a stronger one already explains is dropped."""
     out: list[Finding] = []
@@ -431,23 +618,48 @@ def check_map(
     base = fit_map(topomap, pomdp.bounds, params, traces, settings, s.iterations)
     votes = collect_votes(base.pomdp, base.params, logs)
     deadline = None if s.budget_seconds is None else started + 0.6 * s.budget_seconds
-    candidates = _shortlist(
-        _structure_candidates(base.pomdp, votes, s, everything=True) + _bound_candidates(base, settings),
-        base, traces, settings, s, deadline, workers,
-    )
+    everything = _structure_candidates(base.pomdp, votes, s, everything=True) + _bound_candidates(base, settings)
+    candidates = _shortlist(everything, base, traces, settings, s, deadline, workers)
     scored: list[Finding] = []
     fits: list[Fit] = []
-    for k in range(0, len(candidates), workers):
-        if s.budget_seconds is not None and k >= 3 and time.perf_counter() > started + 0.9 * s.budget_seconds:
-            break
-        wave = candidates[k : k + workers]
-        for got in map_threads(lambda c: _score(c, base, traces, settings, s), wave, workers):
-            if got is not None:
-                scored.append(got[0])
-                fits.append(got[1])
+    folded = _fold_candidates(everything, topomap, votes.corridor_steps, s.fold_candidates)
+
+    def score_warm(k: int, until: float) -> int:
+        """Score the shortlist from its k-th edit until `until` of the budget (three
+        always are); the next unscored edit."""
+        while k < len(candidates):
+            if s.budget_seconds is not None and k >= 3 and time.perf_counter() > started + until * s.budget_seconds:
+                break
+            wave = candidates[k : k + workers]
+            for got in map_threads(lambda c: _score(c, base, traces, settings, s), wave, workers):
+                if got is not None:
+                    scored.append(got[0])
+                    fits.append(got[1])
+            k += len(wave)
+        return k
+
+    # with a fold's edge, warm scores get 40 % of the budget and the fresh learns the
+    # rest, unless a warm edit is already a finding
+    k = score_warm(0, 0.4 if folded else 0.9)
+    if folded and not any(f.evidence_bits >= max(needs_bits(f.kind, s.threshold_bits), needs_bits(f.kind)) for f in scored):
+        budget = s.budget_seconds
+        got_fold = _score_fold(
+            folded, base, traces, settings, s, None if budget is None else started + 0.9 * budget,
+            None if budget is None else started + budget, workers,
+        )
+        scored += [f for f, _ in got_fold]
+        fits += [fit for _, fit in got_fold]
+    else:
+        score_warm(k, 0.9)
     scored += _sketch_findings(base, settings)
     ranked = _distinct(scored)
-    findings = [f for f in ranked if f.evidence_bits >= s.threshold_bits]
+    fit_of: dict[MapEdit, Fit] = {}
+    for f, fit in zip(scored, fits, strict=False):  # the sketch's findings, last, have no fit
+        if f.edit is not None and (f.edit not in fit_of or fit.score > fit_of[f.edit].score):
+            fit_of[f.edit] = fit
+    findings = _given_stronger(
+        [f for f in ranked if f.evidence_bits >= needs_bits(f.kind, s.threshold_bits)], fit_of, base, traces, settings, s,
+    )
 
     _, rate, _ = wall_openings(base)
     fit_test = definite_test(base.pomdp, base.params, traces, s.mismatch_samples, settings.seed, workers)
@@ -470,12 +682,13 @@ def check_map(
     )
 
 
-def with_threshold(result: CheckResult, threshold_bits: float) -> CheckResult:
-    """The same check with another threshold (the candidates are kept)."""
+def with_threshold(result: CheckResult, threshold_bits: float | None) -> CheckResult:
+    """The same check with another threshold (None: each kind's calibrated one; the
+    candidates are kept)."""
     if any(f.kind == "map_mismatch" for f in result.findings):
         return result
     return replace(
         result,
-        findings=tuple(f for f in result.candidates if f.evidence_bits >= threshold_bits),
+        findings=tuple(f for f in result.candidates if f.evidence_bits >= needs_bits(f.kind, threshold_bits)),
         threshold_bits=threshold_bits,
     )

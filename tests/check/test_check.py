@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
-from pipeline.check import check_map, edited_map, one_line
+from pipeline.check import check_map, edited_map, needs_bits, one_line
 from pipeline.check.edits import (
     AddOpening,
     AddSpur,
@@ -67,7 +67,7 @@ def test_missing_opening(traces) -> None:
     check = _check(_broken(lambda s: s["nodes"].__setitem__("B", {})), traces)
     top = check.findings[0]
     assert (top.kind, top.place, top.heading) == ("missing_opening", "B", "N")
-    assert top.evidence_bits >= check.threshold_bits
+    assert top.evidence_bits >= needs_bits(top.kind, check.threshold_bits)
     assert isinstance(top.edit, AddOpening)
 
 
@@ -170,3 +170,76 @@ def test_bad_input_is_one_line_and_exit_2(learned_run, tmp_path: Path) -> None:
     got = CliRunner().invoke(app, ["check", str(root / "out"), "--map", str(other), "--catalog", catalog])
     assert got.exit_code == 2
     assert "not the map run" in got.output and len(got.output.strip().splitlines()) == 1
+
+
+def _hallway():
+    from ruamel.yaml import YAML
+
+    from pipeline.model.truth import load_truth
+    from tests.helpers import EXAMPLES
+
+    spec = YAML(typ="safe").load((EXAMPLES / "hallway" / "map.yaml").read_text())
+    truth = load_truth(EXAMPLES / "hallway" / "truth.csv", load_map(EXAMPLES / "hallway" / "map.yaml"))
+    return spec, truth
+
+
+def test_the_fold_edge_is_where_driven_corridors_meet_undriven_ones() -> None:
+    from pipeline.check.linter import _fold_edge
+
+    spec, _ = _hallway()
+    topomap = _map(spec)
+    undriven = {"h1", "h2", "h3", "h4", "h5", "h6", "h7", "h8", "s1"}  # a fold onto the east half
+    steps = np.array([0.0 if name in undriven else 5.0 for name in topomap.corridors])
+    assert _fold_edge(topomap, steps) == {"D7": 0, "D6": 1}
+    assert _fold_edge(topomap, np.full(len(topomap.corridors), 5.0)) == {}
+    assert _fold_edge(topomap, np.zeros(len(topomap.corridors))) == {}
+
+
+def test_a_fold_is_undone_by_learning_the_edits_at_its_edge_afresh() -> None:
+    """The hallway with h7 re-headed south cuts the straight hallway in two: learned against
+    it, this log folds onto the east half, where no edit warm-started from that model
+    explains more; learned afresh, the edit at the fold's edge does (28 bits)."""
+    from pipeline.check.linter import CheckSettings
+
+    spec, truth = _hallway()
+    rng = np.random.default_rng(2)
+    traces = [s.trace for s in sample_traces(_map(spec), truth, rng, n_traces=1, coverage=1)]
+    spec["corridors"]["h7"]["heading"] = "S"
+    settings = LearnSettings(seed=1, workers=1, iterations=30)
+    result = learn(_map(spec), traces, settings)
+    warm_only = check_map(result.pomdp, result.params, traces, settings, CheckSettings(fold_candidates=0))
+    assert [f.kind for f in warm_only.findings] == ["map_mismatch"]
+    check = check_map(result.pomdp, result.params, traces, settings)
+    top = check.findings[0]
+    assert (top.kind, top.place, top.edit) == ("wrong_heading", "h7", SetHeading("h7", Heading.E))
+    assert top.evidence_bits >= needs_bits(top.kind, check.threshold_bits)
+
+
+def test_relaxing_a_bound_frees_the_whole_equal_length_group() -> None:
+    from pipeline.check.edits import RelaxBounds
+
+    spec = {
+        "name": "pair", "nodes": {"A": {}, "B": {}, "C": {}},
+        "corridors": {"ab": {"from": "A", "to": "B", "heading": "E", "max_m": 2},
+                      "bc": {"from": "B", "to": "C", "heading": "E", "max_m": 2}},
+        "equal_length": [["ab", "bc"]],
+    }
+    edit = RelaxBounds("ab", "max_m", ("bc",))
+    freed = edited_map(_map(spec), [edit])
+    assert freed.corridors["ab"].max_m is None and freed.corridors["bc"].max_m is None
+    assert edit.describe() == "remove the max_m of corridor ab and of bc, of equal length"
+
+
+def test_two_errors_are_both_found_each_given_the_other(traces) -> None:
+    """Every finding after the first is scored again on the map with the stronger edits
+    applied: two independent errors both stay findings."""
+
+    def both(spec: dict) -> None:
+        spec["nodes"]["B"] = {}
+        spec["nodes"]["C"] = {"openings": ["S"]}
+
+    check = _check(_broken(both), traces)
+    found = {(f.kind, f.place, f.heading) for f in check.findings}
+    assert {("missing_opening", "B", "N"), ("extra_opening", "C", "S")} <= found, found
+    second = next(f for f in check.findings[1:] if (f.kind, f.place) in {("missing_opening", "B"), ("extra_opening", "C")})
+    assert "given the edits above" in second.detail
