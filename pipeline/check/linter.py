@@ -296,11 +296,17 @@ def _score(
         group = new_map.group_of(candidate.edit.corridor).name
         if fit.length_counts.get(group, 0.0) < 0.5:  # never driven: an opening, not a passage
             return None
-    bits = (fit.score - base.score - candidate.complexity_nats) * BITS
+    return _finding(candidate, fit, base.score), fit
+
+
+def _finding(candidate: _Candidate, fit: Fit, reference: float, how: str = "") -> Finding:
+    """The candidate's finding: the edited map's fit against `reference` (nats), in bits,
+    less the edit's complexity."""
+    bits = (fit.score - reference - candidate.complexity_nats) * BITS
     return Finding(
         candidate.kind, candidate.place, candidate.side.name if candidate.side is not None else None,
-        bits, candidate.detail, candidate.edit.describe(), candidate.edit, candidate.sites,
-    ), fit
+        bits, candidate.detail + how, candidate.edit.describe(), candidate.edit, candidate.sites,
+    )
 
 
 def _fold_edge(topomap: TopoMap, corridor_steps: np.ndarray) -> dict[str, int]:
@@ -415,17 +421,7 @@ def _score_fold(
             return []
     if reference is None:
         return []
-    return [(_fresh_finding(c, fit, reference), fit) for c, fit in fitted]
-
-
-def _fresh_finding(candidate: _Candidate, fit: Fit, reference: float) -> Finding:
-    """The candidate's finding from its map learned afresh, against `reference` (nats)."""
-    bits = (fit.score - reference - candidate.complexity_nats) * BITS
-    return Finding(
-        candidate.kind, candidate.place, candidate.side.name if candidate.side is not None else None,
-        bits, candidate.detail + " (the edited map learned afresh)", candidate.edit.describe(),
-        candidate.edit, candidate.sites,
-    )
+    return [(_finding(c, fit, reference, " (the edited map learned afresh)"), fit) for c, fit in fitted]
 
 
 def _candidate_map(topomap: TopoMap, edit: MapEdit) -> TopoMap:
