@@ -62,11 +62,13 @@ class CheckRow:
     check_seconds: float
     fixed_findings: int = -1
     fixed_lengths_match: bool | None = None
-    strongest_bits: float = 0.0
-    """The strongest scored edit's evidence, above the threshold or not: on correct maps,
-    the false alarms a threshold must stay above."""
     strongest_by_kind: dict[str, float] = field(default_factory=dict)
-    """The same per kind of edit (each kind has its threshold)."""
+    """Per kind of edit, the strongest scored edit's evidence, above its threshold or not:
+    on correct maps, the false alarms each kind's threshold must stay above."""
+
+    @property
+    def strongest_bits(self) -> float:
+        return max(self.strongest_by_kind.values(), default=0.0)
 
 
 def _yaml() -> YAML:
@@ -211,7 +213,7 @@ def run_one(job: tuple[str, str, int, int, str, str, bool]) -> CheckRow:
         any(r["place"] in _accepted(map_path, kind, place) for r in rows[:2]) if kind in BROKEN_KINDS else False,
         top.get("kind") == expected_kind,
         learn_seconds, outcome.check.seconds if outcome.check else 0.0,
-        strongest_bits=_strongest(outcome.check), strongest_by_kind=_strongest_by_kind(outcome.check),
+        strongest_by_kind=_strongest_by_kind(outcome.check),
     )
     if fix and rows and kind in BROKEN_KINDS:
         from stages.check import check_run
@@ -227,11 +229,6 @@ def run_one(job: tuple[str, str, int, int, str, str, bool]) -> CheckRow:
         same = all(mine.get(c) == n for c, n in right.items() if c in mine)
         row = CheckRow(**{**asdict(row), "fixed_findings": len(_findings(again)), "fixed_lengths_match": same})
     return row
-
-
-def _strongest(check: Any) -> float:
-    """The strongest candidate edit's bits (0 with none scored)."""
-    return max((float(c.evidence_bits) for c in check.candidates), default=0.0) if check else 0.0
 
 
 def _strongest_by_kind(check: Any) -> dict[str, float]:
@@ -274,9 +271,8 @@ def format_table(rows: list[CheckRow]) -> str:
             lines.append(f"  {kind:<17} in {len(bits)} runs: largest {bits[-1]:.1f} bits, next "
                          f"{', '.join(f'{b:.1f}' for b in bits[-2:-5:-1])} (threshold {needs_bits(kind):g})")
     if all_broken:
-        lines.append(f"broken maps' strongest edit at the broken place below the threshold: "
-                     f"{sum(r.findings == 0 for r in all_broken)} run(s) with no finding, strongest "
-                     f"{', '.join(f'{r.strongest_bits:.1f}' for r in all_broken if r.findings == 0) or '-'} bits")
+        lines.append(f"broken maps with no finding: {sum(r.findings == 0 for r in all_broken)} run(s), their strongest "
+                     f"edit {', '.join(f'{r.strongest_bits:.1f}' for r in all_broken if r.findings == 0) or '-'} bits")
     lines.append(f"broken maps called map_mismatch (hiding the error): {_pct([r.top_kind == 'map_mismatch' for r in all_broken])}")
     if other:
         lines.append(f"another building's map: map_mismatch first {_pct([r.kind_at_rank1 for r in other])}")
@@ -303,8 +299,7 @@ def aces_row(workdir: Path) -> CheckRow | None:
     check_s = outcome.check.seconds if outcome.check else 0.0
     return CheckRow("aces", "laser", 0, 0, "aces", "", "", len(rows), top.get("kind", ""), top.get("place", ""),
                     float(top.get("evidence_bits", 0.0)), False, top.get("kind") == "map_mismatch",
-                    time.perf_counter() - started - check_s, check_s, strongest_bits=_strongest(outcome.check),
-                    strongest_by_kind=_strongest_by_kind(outcome.check))
+                    time.perf_counter() - started - check_s, check_s, strongest_by_kind=_strongest_by_kind(outcome.check))
 
 
 @app.command()
