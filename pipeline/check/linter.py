@@ -558,8 +558,9 @@ def _given_stronger(
     `--fix` applies only edits that still explain something once the others are made."""
     kept = list(findings[:1])
     top = findings[0].edit if findings else None
-    current = fit_of[top] if top is not None and top in fit_of else base
-    applied = [top] if top is not None and top in fit_of else []
+    first = fit_of.get(top) if top is not None else None
+    current = first or base
+    applied: list[MapEdit] = [top] if top is not None and first is not None else []
     for f in findings[1:]:
         if f.edit is None or f.edit not in fit_of:  # a sketch: a prior, not the structure
             kept.append(f)
@@ -616,8 +617,7 @@ def check_map(
     deadline = None if s.budget_seconds is None else started + 0.6 * s.budget_seconds
     everything = _structure_candidates(base.pomdp, votes, s, everything=True) + _bound_candidates(base, settings)
     candidates = _shortlist(everything, base, traces, settings, s, deadline, workers)
-    scored: list[Finding] = []
-    fits: list[Fit] = []
+    fitted: list[tuple[Finding, Fit]] = []  # each scored edit with its fitted map
     folded = _fold_candidates(everything, topomap, votes.corridor_steps, s.fold_candidates)
 
     def score_warm(k: int, until: float) -> int:
@@ -627,32 +627,27 @@ def check_map(
             if s.budget_seconds is not None and k >= 3 and time.perf_counter() > started + until * s.budget_seconds:
                 break
             wave = candidates[k : k + workers]
-            for got in map_threads(lambda c: _score(c, base, traces, settings, s), wave, workers):
-                if got is not None:
-                    scored.append(got[0])
-                    fits.append(got[1])
+            fitted.extend(got for got in map_threads(lambda c: _score(c, base, traces, settings, s), wave, workers) if got)
             k += len(wave)
         return k
 
     # with a fold's edge, warm scores get 40 % of the budget and the fresh learns the
     # rest, unless a warm edit is already a finding
     k = score_warm(0, 0.4 if folded else 0.9)
-    if folded and not any(f.evidence_bits >= max(needs_bits(f.kind, s.threshold_bits), needs_bits(f.kind)) for f in scored):
+    if folded and not any(f.evidence_bits >= max(needs_bits(f.kind, s.threshold_bits), needs_bits(f.kind)) for f, _ in fitted):
         budget = s.budget_seconds
-        got_fold = _score_fold(
+        fitted += _score_fold(
             folded, base, traces, settings, s, None if budget is None else started + 0.9 * budget,
             None if budget is None else started + budget, workers,
         )
-        scored += [f for f, _ in got_fold]
-        fits += [fit for _, fit in got_fold]
     else:
         score_warm(k, 0.9)
-    scored += _sketch_findings(base, settings)
-    ranked = _distinct(scored)
-    fit_of: dict[MapEdit, Fit] = {}
-    for f, fit in zip(scored, fits, strict=False):  # the sketch's findings, last, have no fit
+    ranked = _distinct([f for f, _ in fitted] + _sketch_findings(base, settings))
+    fit_of: dict[MapEdit, Fit] = {}  # an edit scored warm and afresh: its better fit
+    for f, fit in fitted:
         if f.edit is not None and (f.edit not in fit_of or fit.score > fit_of[f.edit].score):
             fit_of[f.edit] = fit
+    fits = [fit for _, fit in fitted]
     findings = _given_stronger(
         [f for f in ranked if f.evidence_bits >= needs_bits(f.kind, s.threshold_bits)], fit_of, base, traces, settings, s,
     )
