@@ -8,8 +8,11 @@ built as a directory (a ROS 2 bag): build it in `temporary_dir_beside(path)`, th
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import json
 import os
+import sys
 import tempfile
 from collections.abc import Mapping, Sequence
 from functools import cache
@@ -172,7 +175,23 @@ def read_table(name: str, path: Path) -> pa.Table:
 
 
 def release_arrow_memory() -> None:
-    """Give the memory Arrow's pool keeps for reuse back to the system: after a stage that
-    read or wrote a whole log, so that the next stage's peak does not sit on top of it
-    (about 50 MB after discretising a two-hour laser log)."""
+    """Give the memory Arrow's pool and the C heap keep for reuse back to the system:
+    after a stage that read or wrote a whole log, so that the next stage's peak does not
+    sit on top of it (about 35 MB after ingesting a two-hour laser log, 50 MB after
+    discretising it)."""
     pa.default_memory_pool().release_unused()
+    libc = _glibc()
+    if libc is not None:
+        libc.malloc_trim(0)  # numpy's freed arrays, kept by glibc's heap otherwise
+
+
+@cache
+def _glibc() -> ctypes.CDLL | None:
+    """The C library, where it is glibc (malloc_trim is glibc's); None elsewhere."""
+    if sys.platform != "linux":
+        return None
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+    except OSError:
+        return None
+    return libc if hasattr(libc, "malloc_trim") else None

@@ -248,6 +248,7 @@ def learn_inputs(
             reports.append(path)
             continue
         ingested = ingest_log(path, out_dir / "logs", topics, progress)
+        release_arrow_memory()  # the decoded messages: discretising's peak need not sit on them
         warnings += [f"{path}: warning: {w}" for w in ingested.warnings]
         names[ingested.log_id] = path.name
         reports.append(discretise_if_needed(ingested.directory, ingested.log_id, progress))
