@@ -6,7 +6,6 @@ same inputs, map and settings): a rerun changes nothing.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
@@ -15,6 +14,7 @@ from pathlib import Path
 import pyarrow as pa
 
 from pipeline.check import CheckResult, CheckSettings
+from pipeline.check.budget import EM_ITERATION_WORK, FLOOR_WORK
 from pipeline.errors import MapError, ReportsError
 from pipeline.learn.estep import DEFAULT_MEMORY_MB, plan_e_step
 from pipeline.learn.evidence import bridged_pieces
@@ -102,12 +102,6 @@ class LearnOutcome:
         return "\n".join(lines)
 
 
-CHECK_BUDGET_FLOOR_S = 5.0
-"""The map check's budget however fast learning was: on a short log the shortlist's
-forward scores, cheap, are what a budget of learning's second or two would cut first
-(a re-headed corridor on koenig96 went unscored that way)."""
-
-
 def run_id_for(map_path: Path, input_digests: Sequence[str], settings: LearnSettings) -> str:
     """Identity of a run: map and input contents plus every setting, hashed."""
     return digest_strings([file_digest(map_path), *sorted(input_digests), repr(settings)])[:16]
@@ -134,10 +128,9 @@ def learn_reports(
     one is bridged, a long one cuts the log into traces (`pipeline.learn.evidence`);
     `usage` says how much of each log was used. With `fixed_lengths` (corridor -> metres)
     the lengths are not learned but fixed, and only the sensor and actuator models are.
-    The map check that follows may take as long as learning did (reading the reports,
-    the search, its tables), at least CHECK_BUDGET_FLOOR_S.
+    The map check that follows may do as much E-step work as learning did (every
+    start's), at least `FLOOR_WORK` (`pipeline.check.budget`).
     """
-    started = time.perf_counter()
     topomap = load_map(map_path)
     extra = [] if fixed_lengths is None else [f"fixed {sorted(fixed_lengths.items())}"]
     run_id = run_id_for(map_path, [file_digest(p) for p in report_paths] + extra, settings)
@@ -150,8 +143,11 @@ def learn_reports(
         raise ReportsError(f"{report_paths[0]}: no usable steps to learn from")
     if fixed_lengths is not None:
         result = learn(fix_lengths(topomap, fixed_lengths), traces, settings, progress=progress)
+        per_step = sum(r.transitions * r.iterations for r in result.rounds)
     else:
-        result = learn_robust(topomap, traces, settings, progress=progress).result
+        robust = learn_robust(topomap, traces, settings, progress=progress)
+        result, per_step = robust.result, sum(r.transition_iterations for r in robust.starts)
+    check_budget = max(EM_ITERATION_WORK * result.steps * per_step, FLOOR_WORK)
     info = RunInfo(run_id=run_id, seed=settings.seed, peak_rss_mb=peak_rss_mb())
     out_dir.mkdir(parents=True, exist_ok=True)
     # from here until the new stamp the directory holds no complete run; the old run's
@@ -180,8 +176,9 @@ def learn_reports(
     early = ("lengths", "bounds", "entropy")
     with ThreadPoolExecutor(1) as painter:
         drawn = painter.submit(write_pictures, out_dir, topomap, None, early)
-        budget = CheckSettings(budget_seconds=max(time.perf_counter() - started, CHECK_BUDGET_FLOOR_S))
-        check = check_learned(result.pomdp, result.params, logs, out_dir, run_id, settings, budget)
+        check = check_learned(
+            result.pomdp, result.params, logs, out_dir, run_id, settings, CheckSettings(budget_work=check_budget),
+        )
         drawn.result()
     report_run(out_dir, result, pictures=[p for p in PICTURES if p not in early])
     # the stamp last: the directory is complete when it says this run

@@ -30,6 +30,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from pipeline.check.budget import EM_ITERATION_WORK, FRESH_ITERATION_WORK, Work, in_order, learning_work
 from pipeline.check.edits import (
     AddOpening,
     AddSpur,
@@ -47,7 +48,6 @@ from pipeline.check.evidence import (
     carry_over,
     fit_map,
     forward_score,
-    map_threads,
     with_side_classes,
 )
 from pipeline.check.findings import CheckResult, Finding
@@ -91,12 +91,12 @@ class CheckSettings:
     min_votes: float = 1.0
     spur_nats: float = 3.0
     """Complexity of a new corridor (a length distribution more), nats."""
-    budget_seconds: float | None = None
-    """Time the check may take (`growbw learn` gives it the time its learning took: the
-    reports read, the search, the tables): the shortlist forward-scores candidates, most
-    voted first, until 60 % of it, EM scores the rest until 90 % (three always are; until
-    40 % where a fold's edits are to be learned afresh, which start until 90 % and are
-    abandoned at 100 %), then the fit test."""
+    budget_work: float | None = None
+    """E-step work the check may do, forward transition-steps (`pipeline.check.budget`;
+    `growbw learn` gives it its learning's, at least `FLOOR_WORK`): the shortlist
+    forward-scores candidates, most voted first, until 60 % of it, EM scores the rest
+    until 90 % (three always are; until 40 % where a fold's edits are to be learned
+    afresh, which start until 90 %), then the fit test. None: no budget."""
     mismatch_bits: float = MISMATCH_BITS
     mismatch_samples: int = 6
     """Samples of the learned model's definite building the logs are compared with."""
@@ -368,60 +368,53 @@ def _valid(topomap: TopoMap, edit: MapEdit) -> bool:
     return True
 
 
-class _OutOfTime(Exception):
-    """A fresh learn still going when the check's budget ran out."""
-
-
-def _fresh_fit(
-    topomap: TopoMap, traces: Sequence[Trace], settings: LearnSettings, s: CheckSettings, until: float | None = None,
-) -> Fit:
+def _fresh_fit(topomap: TopoMap, traces: Sequence[Trace], settings: LearnSettings, s: CheckSettings) -> tuple[Fit, float]:
     """The map learned from scratch (one GROW-BW run, as `learn` starts, to a looser
-    tolerance), then given the same few EM iterations every scored map gets; `_OutOfTime`
-    at a round's end past `until` (a perf_counter time)."""
-
-    def on_time(_: str) -> None:
-        if until is not None and time.perf_counter() > until:
-            raise _OutOfTime
-
+    tolerance and at most 20 iterations a call), then given the same few EM iterations
+    every scored map gets; and the work it took."""
     quick = replace(settings, tol=max(settings.tol, 0.1), iterations=min(settings.iterations, 20))
-    learned = grow_bw.learn(topomap, traces, quick, progress=on_time)
-    return fit_map(topomap, learned.pomdp.bounds, learned.params, traces, settings, s.iterations)
+    learned = grow_bw.learn(topomap, traces, quick)
+    fit = fit_map(topomap, learned.pomdp.bounds, learned.params, traces, settings, s.iterations)
+    steps = sum(len(t) for t in traces)
+    done = FRESH_ITERATION_WORK / EM_ITERATION_WORK * learning_work(
+        ((r.transitions, r.iterations) for r in learned.rounds), steps,
+    )
+    return fit, done + _fit_work(fit, steps, s)
+
+
+def _fit_work(fit: Fit, steps: int, s: CheckSettings) -> float:
+    """The work of the few EM iterations a scored map gets (all of them, whether or not
+    they converged sooner: the budget counts what was allowed, the same on any machine)."""
+    return learning_work([(fit.pomdp.n_transitions, s.iterations)], steps)
 
 
 def _score_fold(
     folded: Sequence[_Candidate], base: Fit, traces: Sequence[Trace], settings: LearnSettings,
-    s: CheckSettings, start_until: float | None, until: float | None, workers: int,
+    s: CheckSettings, work: Work, workers: int,
 ) -> list[tuple[Finding, Fit]]:
     """The fold's candidate edits scored with their maps learned afresh, `workers` at a
-    time (waves start until `start_until`, a learn is abandoned past `until`), against
-    the better of the run's model and the map as it is learned afresh alike (so that a
-    fresh start's luck is not credited to an edit; it is learned beside the first edit)."""
+    time, started until 90 % of the budget, against the better of the run's model and
+    the map as it is learned afresh alike (so that a fresh start's luck is not credited
+    to an edit; it is learned first, beside the first edit)."""
     topomap = base.pomdp.topomap
 
-    def learn_afresh(candidate: _Candidate | None) -> Fit | None:
+    def learn_afresh(candidate: _Candidate | None) -> tuple[Fit | None, float]:
         try:
             new_map = topomap if candidate is None else edited_map(topomap, [candidate.edit])
-            return _fresh_fit(new_map, traces, settings, s, until)
-        except (MapError, _OutOfTime):
-            return None
+        except MapError:
+            return None, 0.0
+        return _fresh_fit(new_map, traces, settings, s)
 
     tasks: list[_Candidate | None] = [None, *folded]
-    fitted: list[tuple[_Candidate, Fit]] = []
-    reference: float | None = None
-    for k in range(0, len(tasks), workers):
-        if start_until is not None and time.perf_counter() > start_until:
-            break
-        wave = tasks[k : k + workers]
-        for task, fit in zip(wave, map_threads(learn_afresh, wave, workers), strict=True):
-            if task is None:
-                reference = None if fit is None else max(base.score, fit.score)
-            elif fit is not None:
-                fitted.append((task, fit))
-        if reference is None:  # the map as it is could not be learned afresh in time
-            return []
-    if reference is None:
+    learned = in_order(learn_afresh, tasks, workers, work, cost=lambda got: got[1], may_start=lambda k: k == 0 or work.within(0.9))
+    unedited = learned[0][1][0] if learned else None
+    if unedited is None:
         return []
-    return [(_finding(c, fit, reference, " (the edited map learned afresh)"), fit) for c, fit in fitted]
+    reference = max(base.score, unedited.score)
+    return [
+        (_finding(c, fit, reference, " (the edited map learned afresh)"), fit)
+        for c, (fit, _) in learned[1:] if c is not None and fit is not None
+    ]
 
 
 def _candidate_map(topomap: TopoMap, edit: MapEdit) -> TopoMap:
@@ -456,40 +449,44 @@ def _proxy_changes(topomap: TopoMap, edit: MapEdit) -> dict[tuple[int, int], int
 
 def _shortlist(
     candidates: Sequence[_Candidate], base: Fit, traces: Sequence[Trace], settings: LearnSettings,
-    s: CheckSettings, deadline: float | None = None, workers: int = 1,
+    s: CheckSettings, work: Work, workers: int = 1,
 ) -> list[_Candidate]:
     """The edits worth a few EM iterations, best first: by the forward log-likelihood of
     the traces with the learned parameters carried over (an opening's edit only changes
-    what the sensors should see, so the model's transitions are kept for it)."""
+    what the sensors should see, so the model's transitions are kept for it), the most
+    voted scored first, until 60 % of the budget (`max_candidates` always are)."""
     unique = list({c.edit: c for c in candidates}.values())
     if len(unique) <= s.max_candidates:
         return unique
     arrays = model_arrays(base.pomdp, base.params)
     base_score = forward_score(arrays, traces)
     topomap = base.pomdp.topomap
+    steps = sum(len(t) for t in traces)
+    work.done += base.pomdp.n_transitions * steps
 
-    def proxy_gain(candidate: _Candidate) -> float | None:
+    def proxy_gain(candidate: _Candidate) -> tuple[float | None, float]:
+        """The candidate's gain (None: no such map) and the work of scoring it."""
         changes = _proxy_changes(topomap, candidate.edit)
         if changes is not None:
             score = forward_score(with_side_classes(base.pomdp, arrays, changes), traces)
+            transitions = base.pomdp.n_transitions
         else:
             try:
                 new_map = _candidate_map(topomap, candidate.edit)
             except MapError:
-                return None
+                return None, 0.0
             bounds, params = carry_over(base.pomdp, base.params, new_map, settings, candidate.relaxed)
             pomdp = compile_pomdp(new_map, bounds, q=settings.grow.q, corridor_model=settings.corridor_model)
             score = forward_score(model_arrays(pomdp, params), traces)
-        return score - base_score - candidate.complexity_nats + 1e-3 * candidate.votes
+            transitions = pomdp.n_transitions
+        return score - base_score - candidate.complexity_nats + 1e-3 * candidate.votes, float(transitions * steps)
 
-    gains = []
     ordered = sorted(unique, key=lambda c: -c.votes)
-    for k in range(0, len(ordered), workers):
-        if deadline is not None and k >= s.max_candidates and time.perf_counter() > deadline:
-            break
-        wave = ordered[k : k + workers]
-        gains += [(g, c) for g, c in zip(map_threads(proxy_gain, wave, workers), wave) if g is not None]
-    gains.sort(key=lambda g: -g[0])
+    scored = in_order(
+        proxy_gain, ordered, workers, work, cost=lambda got: got[1],
+        may_start=lambda k: k < s.max_candidates or work.within(0.6),
+    )
+    gains = sorted(((got[0], c) for c, got in scored if got[0] is not None), key=lambda g: -g[0])
     return [c for _, c in gains[: s.max_candidates]]
 
 
@@ -612,34 +609,31 @@ def check_map(
         settings = replace(settings, workers=1)
     traces = [p for log in logs for p in log.usable_pieces()]
     topomap = pomdp.topomap
+    steps = sum(len(t) for t in traces)
     base = fit_map(topomap, pomdp.bounds, params, traces, settings, s.iterations)
+    work = Work(s.budget_work, _fit_work(base, steps, s))
     votes = collect_votes(base.pomdp, base.params, logs)
-    deadline = None if s.budget_seconds is None else started + 0.6 * s.budget_seconds
     everything = _structure_candidates(base.pomdp, votes, s, everything=True) + _bound_candidates(base, settings)
-    candidates = _shortlist(everything, base, traces, settings, s, deadline, workers)
+    candidates = _shortlist(everything, base, traces, settings, s, work, workers)
     fitted: list[tuple[Finding, Fit]] = []  # each scored edit with its fitted map
     folded = _fold_candidates(everything, topomap, votes.corridor_steps, s.fold_candidates)
 
-    def score_warm(k: int, until: float) -> int:
-        """Score the shortlist from its k-th edit until `until` of the budget (three
+    def score_warm(k: int, share: float) -> int:
+        """Score the shortlist from its k-th edit until `share` of the budget (three
         always are); the next unscored edit."""
-        while k < len(candidates):
-            if s.budget_seconds is not None and k >= 3 and time.perf_counter() > started + until * s.budget_seconds:
-                break
-            wave = candidates[k : k + workers]
-            fitted.extend(got for got in map_threads(lambda c: _score(c, base, traces, settings, s), wave, workers) if got)
-            k += len(wave)
-        return k
+        scored = in_order(
+            lambda c: _score(c, base, traces, settings, s), candidates[k:], workers, work,
+            cost=lambda got: 0.0 if got is None else _fit_work(got[1], steps, s),
+            may_start=lambda j: k + j < 3 or work.within(share),
+        )
+        fitted.extend(got for _, got in scored if got is not None)
+        return k + len(scored)
 
     # with a fold's edge, warm scores get 40 % of the budget and the fresh learns the
     # rest, unless a warm edit is already a finding
     k = score_warm(0, 0.4 if folded else 0.9)
     if folded and not any(f.evidence_bits >= max(needs_bits(f.kind, s.threshold_bits), needs_bits(f.kind)) for f, _ in fitted):
-        budget = s.budget_seconds
-        fitted += _score_fold(
-            folded, base, traces, settings, s, None if budget is None else started + 0.9 * budget,
-            None if budget is None else started + budget, workers,
-        )
+        fitted += _score_fold(folded, base, traces, settings, s, work, workers)
     else:
         score_warm(k, 0.9)
     ranked = _distinct([f for f, _ in fitted] + _sketch_findings(base, settings))
@@ -654,7 +648,7 @@ def check_map(
 
     _, rate, _ = wall_openings(base)
     fit_test = definite_test(base.pomdp, base.params, traces, s.mismatch_samples, settings.seed, workers)
-    late = s.budget_seconds is not None and time.perf_counter() > started + 0.9 * s.budget_seconds
+    late = not work.within(0.9)
     mismatch = _mismatch(fit_test, base, fits, traces, settings, replace(s, mismatch_edits=1) if late else s, workers)
     if mismatch is not None:
         findings = [mismatch]

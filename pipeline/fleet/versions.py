@@ -13,6 +13,7 @@ from typing import Any
 import pyarrow as pa
 
 from pipeline.check import CheckSettings, check_map, map_issues_table
+from pipeline.check.budget import FLOOR_WORK, learning_work
 from pipeline.fleet.learner import NightResult
 from pipeline.fleet.state import write_state
 from pipeline.learn.evidence import bridged_pieces
@@ -93,7 +94,7 @@ def write_version(
 ) -> Path:
     """The version's directory, built beside `target` and renamed into place; with the
     night's `traces`, the map check of the version too (a fleet whose building changed
-    should notice), given at most the night's learning time."""
+    should notice), given at most the night's learning work."""
     scratch = temporary_dir_beside(target)
     try:
         built = scratch / target.name
@@ -104,7 +105,9 @@ def write_version(
             write_table(table, built / f"{name}.parquet")
         write_model_json(built / "model.json", result.pomdp, site_model)
         if traces:
-            check = check_map(result.pomdp, site_model, traces, settings, CheckSettings(budget_seconds=result.seconds))
+            steps = sum(len(t) for t in traces)
+            budget = max(learning_work(((r.transitions, r.iterations) for r in result.rounds), steps), FLOOR_WORK)
+            check = check_map(result.pomdp, site_model, traces, settings, CheckSettings(budget_work=budget))
             write_table(map_issues_table(check, f"{site}/v{version}"), built / "map_issues.parquet")
         write_stamp(built, f"{site}/v{version}")  # a version is a run: complete once renamed in place
         atomic_replace(built, target, scratch)

@@ -85,6 +85,8 @@ class StartRecord:
     log_prior: float
     """Of `lengths` under the sketch and the loops; the choice compares the sum."""
     seconds: float
+    transition_iterations: int = 0
+    """Its E-step work a step: each Baum-Welch round's transitions times its iterations, summed."""
 
     @property
     def score(self) -> float:
@@ -314,7 +316,8 @@ def learn_robust(
         prior = answer_log_prior(topomap, lengths, settings, constraints)
         results.append(result)
         seconds = result.seconds + time.perf_counter() - started
-        records.append(StartRecord(start, lengths, result.log_likelihood, fixed, prior, seconds))
+        work = sum(r.transitions * r.iterations for r in result.rounds)
+        records.append(StartRecord(start, lengths, result.log_likelihood, fixed, prior, seconds, work))
         if progress is not None and settings.starts > 1:
             where = "default start" if start is None else "start " + ", ".join(f"{g}={v:g}" for g, v in start.items())
             progress(f"{where}: log-likelihood {result.log_likelihood:.2f}, its lengths fixed {fixed:.2f}")
