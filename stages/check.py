@@ -8,7 +8,7 @@ file, the map with the findings' edits applied (comments kept).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from pipeline.check import (
@@ -18,6 +18,7 @@ from pipeline.check import (
     map_issues_table,
     write_fixed_map,
 )
+from pipeline.check.budget import FLOOR_WORK
 from pipeline.errors import GrowbwError, MapError
 from pipeline.model.params import ModelParams
 from pipeline.model.pomdp import Pomdp
@@ -26,7 +27,7 @@ from pipeline.model.traces import Trace, read_reports
 from pipeline.settings import CorridorModel, GrowSettings, LearnSettings
 from pipeline.tables import read_table, write_table
 
-__all__ = ["REPORTS_LIST", "CheckOutcome", "check_learned", "check_run", "run_reports", "same_map"]
+__all__ = ["REPORTS_LIST", "CheckOutcome", "check_budget", "check_learned", "check_run", "run_reports", "same_map"]
 
 REPORTS_LIST = "reports.txt"
 """In a run's directory: the reports tables it learned from, one path a line."""
@@ -78,6 +79,23 @@ def _settings_of(pomdp: Pomdp, seed: int = 0) -> LearnSettings:
     return LearnSettings(grow=GrowSettings(q=pomdp.q), corridor_model=CorridorModel(pomdp.corridor_model), seed=seed)
 
 
+def check_budget(e_step_work: float | None) -> float | None:
+    """The check's budget for a run whose learning did `e_step_work` (None: not recorded,
+    no budget): as much, at least `FLOOR_WORK`."""
+    return None if e_step_work is None else max(e_step_work, FLOOR_WORK)
+
+
+def _run_record(run_dir: Path) -> tuple[int, float | None]:
+    """The run's seed and its learning's E-step work (None where not recorded), from
+    `runs.parquet`; seed 0 and None without it."""
+    path = run_dir / "runs.parquet"
+    if not path.exists():
+        return 0, None
+    row = (read_table("runs", path).to_pylist() or [{}])[0]
+    work = row.get("e_step_work")
+    return int(row.get("seed") or 0), None if work is None else float(work)
+
+
 def check_learned(
     pomdp: Pomdp, params: ModelParams, logs: list[Trace], run_dir: Path, run_id: str,
     settings: LearnSettings | None = None, check: CheckSettings | None = None,
@@ -112,7 +130,12 @@ def check_run(
         if differs:
             raise MapError(f"{map_path}: not the map run {run_id or run_dir} learned with: {differs}")
     logs = [t for path in run_reports(run_dir) for t in read_reports(path)]
-    result = check_learned(model.pomdp, model.params, logs, run_dir, run_id, check=check)
+    # as `learn` checked it: its seed, and its budget unless one is given
+    seed, work = _run_record(run_dir)
+    check = check or CheckSettings()
+    if check.budget_work is None:
+        check = replace(check, budget_work=check_budget(work))
+    result = check_learned(model.pomdp, model.params, logs, run_dir, run_id, _settings_of(model.pomdp, seed), check)
     report_run(run_dir, None)
     fixed = None
     if fix is not None and result.findings:

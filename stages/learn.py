@@ -14,7 +14,7 @@ from pathlib import Path
 import pyarrow as pa
 
 from pipeline.check import CheckResult, CheckSettings
-from pipeline.check.budget import EM_ITERATION_WORK, FLOOR_WORK
+from pipeline.check.budget import EM_ITERATION_WORK
 from pipeline.errors import MapError, ReportsError
 from pipeline.learn.estep import DEFAULT_MEMORY_MB, plan_e_step
 from pipeline.learn.evidence import bridged_pieces
@@ -42,7 +42,7 @@ from pipeline.tables import atomic_write_text, make_table, release_arrow_memory,
 from pipeline.model.pomdp import estimate_pomdp_size, require_fits
 from pipeline.model.topomap import TopoMap, load_map
 from pipeline.model.traces import Trace, read_reports
-from stages.check import REPORTS_LIST, check_learned
+from stages.check import REPORTS_LIST, check_budget, check_learned
 from stages.discretise import discretise_if_needed
 from stages.ingest import ingest_log
 
@@ -147,8 +147,8 @@ def learn_reports(
     else:
         robust = learn_robust(topomap, traces, settings, progress=progress)
         result, per_step = robust.result, sum(r.transition_iterations for r in robust.starts)
-    check_budget = max(EM_ITERATION_WORK * result.steps * per_step, FLOOR_WORK)
-    info = RunInfo(run_id=run_id, seed=settings.seed, peak_rss_mb=peak_rss_mb())
+    work = EM_ITERATION_WORK * result.steps * per_step
+    info = RunInfo(run_id=run_id, seed=settings.seed, peak_rss_mb=peak_rss_mb(), e_step_work=work)
     out_dir.mkdir(parents=True, exist_ok=True)
     # from here until the new stamp the directory holds no complete run; the old run's
     # scores belong to it alone
@@ -177,7 +177,7 @@ def learn_reports(
     with ThreadPoolExecutor(1) as painter:
         drawn = painter.submit(write_pictures, out_dir, topomap, None, early)
         check = check_learned(
-            result.pomdp, result.params, logs, out_dir, run_id, settings, CheckSettings(budget_work=check_budget),
+            result.pomdp, result.params, logs, out_dir, run_id, settings, CheckSettings(budget_work=check_budget(work)),
         )
         drawn.result()
     report_run(out_dir, result, pictures=[p for p in PICTURES if p not in early])

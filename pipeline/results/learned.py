@@ -142,6 +142,8 @@ class RunInfo:
     run_id: str
     seed: int
     peak_rss_mb: float
+    e_step_work: float | None = None
+    """The learning's E-step work, every start's, forward transition-steps (the map check's budget)."""
 
 
 def runs_table(result: LearnResult, info: RunInfo) -> pa.Table:
@@ -164,6 +166,7 @@ def runs_table(result: LearnResult, info: RunInfo) -> pa.Table:
             "peak_rss_mb": [info.peak_rss_mb],
             "e_step": [result.rounds[-1].plan.mode],
             "seed": [info.seed],
+            "e_step_work": [info.e_step_work],
         },
     )
 

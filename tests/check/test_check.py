@@ -148,6 +148,21 @@ def test_learn_checks_at_its_end(learned_run) -> None:
     assert one_line(outcome.check, root / "out").startswith("map check: 1 finding (strongest: missing_opening at B N")
 
 
+def test_check_command_finds_what_learn_found(learned_run) -> None:
+    """`growbw check RUN` checks as `learn` did at its end: with the run's seed and the
+    budget of its learning's E-step work (recorded in `runs`), so the same edits are scored."""
+    from stages.check import check_run
+
+    root, map_path, outcome = learned_run
+    run = pq.read_table(root / "out" / "runs.parquet").to_pylist()[0]
+    assert run["e_step_work"] > 0 and run["seed"] == SEED
+    again = check_run(root / "out", map_path).result
+    assert [(c.kind, c.place, c.heading, round(c.evidence_bits, 6)) for c in again.candidates] == [
+        (c.kind, c.place, c.heading, round(c.evidence_bits, 6)) for c in outcome.check.candidates
+    ]
+    assert again.mismatch_bits == pytest.approx(outcome.check.mismatch_bits, abs=1e-6)  # the seed's samples
+
+
 def test_check_command_exit_codes_and_fix(learned_run, tmp_path: Path) -> None:
     root, map_path, _ = learned_run
     catalog = str(tmp_path / "c.duckdb")
