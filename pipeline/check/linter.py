@@ -407,13 +407,13 @@ def _score_fold(
 
     tasks: list[_Candidate | None] = [None, *folded]
     learned = in_order(learn_afresh, tasks, workers, work, cost=lambda got: got[1], may_start=lambda k: k == 0 or work.within(0.9))
-    unedited = learned[0][1][0] if learned else None
-    if unedited is None:
+    fits = [(task, fit) for task, (fit, _) in learned]
+    if not fits or fits[0][1] is None:
         return []
-    reference = max(base.score, unedited.score)
+    reference = max(base.score, fits[0][1].score)
     return [
         (_finding(c, fit, reference, " (the edited map learned afresh)"), fit)
-        for c, (fit, _) in learned[1:] if c is not None and fit is not None
+        for c, fit in fits[1:] if c is not None and fit is not None
     ]
 
 
