@@ -117,3 +117,25 @@ def test_one_corridor_taken_at_two_lengths_is_no_mismatch() -> None:
     assert test.excess_bits < MISMATCH_BITS
     check = check_map(result.pomdp, result.params, traces, SETTINGS)
     assert "map_mismatch" not in [f.kind for f in check.findings]
+
+
+def test_findings_that_leave_the_map_unfit_are_no_fix() -> None:
+    """Where the map as it is passes the fit test but edits were found, `map_mismatch`
+    stands when the best edited maps still fail it (another building's log, whose
+    "findings" fix nothing) and not where they fit (the map's own log)."""
+    from pipeline.check.evidence import fit_map
+    from pipeline.check.fit import DefiniteTest
+    from pipeline.check.linter import CheckSettings, _mismatch
+
+    passing = DefiniteTest(0.0, (0.0,) * 6)
+    s = CheckSettings()
+    fitted = {}
+    for name, logs in (("own", _own_traces()), ("other", _example_traces("hospital"))):
+        learned = learn(_building(), logs, SETTINGS)
+        fitted[name] = fit_map(_building(), learned.pomdp.bounds, learned.params, logs, SETTINGS, 3), logs
+    other, other_logs = fitted["other"]
+    own, own_logs = fitted["own"]
+    found = _mismatch(passing, other, [other], other_logs, SETTINGS, s, found=True)
+    assert found is not None and found.kind == "map_mismatch" and found.evidence_bits >= MISMATCH_BITS
+    assert _mismatch(passing, other, [other], other_logs, SETTINGS, s, found=False) is None
+    assert _mismatch(passing, own, [own], own_logs, SETTINGS, s, found=True) is None
