@@ -512,27 +512,28 @@ def wall_openings(fit: Fit) -> tuple[float, float, float]:
 
 def _mismatch(
     fit_test: DefiniteTest, base: Fit, edited: Sequence[Fit], traces: Sequence[Trace],
-    settings: LearnSettings, s: CheckSettings, workers: int = 1, found: bool = False,
+    settings: LearnSettings, s: CheckSettings, workers: int = 1, found: Sequence[Fit] = (),
 ) -> Finding | None:
     """`map_mismatch` when the logs need the learned model's spread lengths and unreliable
-    actions beyond its own samples by `mismatch_bits` with each of the `mismatch_edits`
-    best single edits, and with the map as it is too unless some edit was `found` (a
-    finding): a map broken at one place needs them until that place is fixed, and fits
-    once it is (on the check matrix every single error's best edit left at most 0.5 bits,
-    another building's map 9 bits or more); a finding whose edit leaves the map unfit is
-    no fix. An edited map gets no corridor let be: one local fix is what a broken map is
-    allowed, and the edit is it."""
+    actions beyond its own samples by `mismatch_bits`, with the map as it is and with each
+    of the `mismatch_edits` best single edits (a map broken at one place needs them until
+    that place is fixed); or, where the map as it is passes, with each of the best edited
+    maps of the findings, `found` (a fix that leaves the map unfit is no fix: on the check
+    matrix every single error's best edit left at most 0.5 bits, another building's map 9
+    bits or more). An edited map gets no corridor let be: one local fix is what a broken
+    map is allowed, and the edit is it."""
     as_it_is = fit_test.excess_bits >= s.mismatch_bits
-    if not as_it_is and not (found and edited):
+    if not as_it_is and not found:
         return None
     least = math.inf
-    for fit in sorted(edited, key=lambda f: -f.score)[: s.mismatch_edits]:
+    tested = sorted(edited if as_it_is else found, key=lambda f: -f.score)[: s.mismatch_edits]
+    for fit in tested:
         test = definite_test(fit.pomdp, fit.params, traces, s.mismatch_samples, settings.seed, workers, keep_one_group=False)
         least = min(least, test.excess_bits)
         if least < s.mismatch_bits:
             return None
     steps = base.steps + base.dropped
-    tried = min(len(edited), s.mismatch_edits)
+    tried = len(tested)
     beyond = (
         f"{fit_test.excess_bits:.0f} bits beyond them even with {fit_test.one_group}'s learned lengths kept"
         if fit_test.one_group else f"{fit_test.excess_bits:.0f} bits beyond them"
@@ -544,7 +545,7 @@ def _mismatch(
         f"the factory's), its own samples of that building {float(np.median(fit_test.sample_bits)):.0f} bits, "
         + beyond
         + " (" + (f"at least {least:.0f} bits beyond them with each of the best {tried} single "
-        f"edit(s){'' if as_it_is else ', the findings among them'}; " if edited else "")
+        f"edit(s){'' if as_it_is else ' the findings make'}; " if tested else "")
         + f"{base.dropped} of {steps} steps no state explains): no alignment "
         "of the logs with this map explains them as well as the model explains its own samples",
         "check that this is the map of the building (and floor) the logs were recorded in",
@@ -660,8 +661,8 @@ def check_map(
     late = not work.within(0.9)
     mismatch = _mismatch(
         fit_test, base, fits, traces, settings, replace(s, mismatch_edits=1) if late else s, workers,
-        found=any(f.edit in fit_of for f in findings),
-    )
+        found=[fit_of[f.edit] for f in findings if f.edit in fit_of and not isinstance(f.edit, RelaxBounds)],
+    )  # a dropped bound's lengths start spread over the freed range: three iterations leave them so
     if mismatch is not None:
         findings = [mismatch]
     unused = tuple(

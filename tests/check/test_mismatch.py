@@ -135,7 +135,7 @@ def test_findings_that_leave_the_map_unfit_are_no_fix() -> None:
         fitted[name] = fit_map(_building(), learned.pomdp.bounds, learned.params, logs, SETTINGS, 3), logs
     other, other_logs = fitted["other"]
     own, own_logs = fitted["own"]
-    found = _mismatch(passing, other, [other], other_logs, SETTINGS, s, found=True)
+    found = _mismatch(passing, other, [other], other_logs, SETTINGS, s, found=[other])
     assert found is not None and found.kind == "map_mismatch" and found.evidence_bits >= MISMATCH_BITS
-    assert _mismatch(passing, other, [other], other_logs, SETTINGS, s, found=False) is None
-    assert _mismatch(passing, own, [own], own_logs, SETTINGS, s, found=True) is None
+    assert _mismatch(passing, other, [other], other_logs, SETTINGS, s, found=[]) is None
+    assert _mismatch(passing, own, [own], own_logs, SETTINGS, s, found=[own]) is None
