@@ -18,7 +18,7 @@ from pipeline.check import (
     map_issues_table,
     write_fixed_map,
 )
-from pipeline.check.budget import FLOOR_WORK
+from pipeline.check.budget import check_budget
 from pipeline.errors import GrowbwError, MapError
 from pipeline.model.params import ModelParams
 from pipeline.model.pomdp import Pomdp
@@ -27,7 +27,7 @@ from pipeline.model.traces import Trace, read_reports
 from pipeline.settings import CorridorModel, GrowSettings, LearnSettings
 from pipeline.tables import read_table, write_table
 
-__all__ = ["REPORTS_LIST", "CheckOutcome", "check_budget", "check_learned", "check_run", "run_reports", "same_map"]
+__all__ = ["REPORTS_LIST", "CheckOutcome", "check_learned", "check_run", "run_reports", "same_map"]
 
 REPORTS_LIST = "reports.txt"
 """In a run's directory: the reports tables it learned from, one path a line."""
@@ -77,12 +77,6 @@ def run_reports(run_dir: Path) -> list[Path]:
 
 def _settings_of(pomdp: Pomdp, seed: int = 0) -> LearnSettings:
     return LearnSettings(grow=GrowSettings(q=pomdp.q), corridor_model=CorridorModel(pomdp.corridor_model), seed=seed)
-
-
-def check_budget(e_step_work: float | None) -> float | None:
-    """The check's budget for a run whose learning did `e_step_work` (None: not recorded,
-    no budget): as much, at least `FLOOR_WORK`."""
-    return None if e_step_work is None else max(e_step_work, FLOOR_WORK)
 
 
 def _run_record(run_dir: Path) -> tuple[int, float | None]:

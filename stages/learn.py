@@ -14,7 +14,7 @@ from pathlib import Path
 import pyarrow as pa
 
 from pipeline.check import CheckResult, CheckSettings
-from pipeline.check.budget import EM_ITERATION_WORK
+from pipeline.check.budget import EM_ITERATION_WORK, check_budget
 from pipeline.errors import MapError, ReportsError
 from pipeline.learn.estep import DEFAULT_MEMORY_MB, plan_e_step
 from pipeline.learn.evidence import bridged_pieces
@@ -42,7 +42,7 @@ from pipeline.tables import atomic_write_text, make_table, release_arrow_memory,
 from pipeline.model.pomdp import estimate_pomdp_size, require_fits
 from pipeline.model.topomap import TopoMap, load_map
 from pipeline.model.traces import Trace, read_reports
-from stages.check import REPORTS_LIST, check_budget, check_learned
+from stages.check import REPORTS_LIST, check_learned
 from stages.discretise import discretise_if_needed
 from stages.ingest import ingest_log
 

@@ -18,6 +18,7 @@ from pipeline.check.evidence import map_threads
 
 __all__ = [
     "EM_ITERATION_WORK",
+    "check_budget",
     "FLOOR_WORK",
     "FRESH_ITERATION_WORK",
     "Work",
@@ -42,6 +43,12 @@ def learning_work(rounds: Iterable[tuple[int, int]], steps: int) -> float:
     """The E-step work of GROW-BW rounds, each (transitions, EM iterations), over `steps`
     steps, in forward transition-steps."""
     return EM_ITERATION_WORK * steps * float(sum(t * k for t, k in rounds))
+
+
+def check_budget(learned_work: float | None) -> float | None:
+    """The check's budget for a run whose learning did `learned_work` (None: not recorded,
+    no budget): as much, at least `FLOOR_WORK`."""
+    return None if learned_work is None else max(learned_work, FLOOR_WORK)
 
 
 @dataclass

@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pipeline.check import CheckSettings, check_map
-from pipeline.check.budget import Work, in_order, learning_work
+from pipeline.check.budget import FLOOR_WORK, Work, check_budget, in_order, learning_work
 from pipeline.learn.grow_bw import learn
 from pipeline.model.topomap import parse_map
 from pipeline.settings import LearnSettings
@@ -58,6 +58,12 @@ def test_no_budget_keeps_everything() -> None:
 def test_learning_work_counts_forward_and_backward_per_iteration() -> None:
     assert learning_work([(100, 2), (50, 1)], steps=10) == 3.0 * 10 * (200 + 50)
     assert learning_work([], steps=10) == 0.0
+
+
+def test_the_budget_is_the_learning_work_at_least_the_floor() -> None:
+    assert check_budget(None) is None  # a run learned before its work was recorded: no budget
+    assert check_budget(1.0) == FLOOR_WORK
+    assert check_budget(10 * FLOOR_WORK) == 10 * FLOOR_WORK
 
 
 def test_a_loaded_machine_scores_the_same_edits() -> None:
