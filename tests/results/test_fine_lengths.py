@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from pipeline.model.params import Action, LengthBounds
@@ -117,6 +117,7 @@ def test_the_90_percent_interval_holds_the_truth_about_90_percent_of_the_time():
     st.booleans(),
 )
 def test_a_length_from_the_distribution_alone_lies_in_its_interval_and_its_range(weights, lmin, open_ended):
+    assume(not open_ended or lmin + len(weights) - 1 >= 2)  # an open-ended chain needs a cell to loop in
     pmf = np.array(weights) / sum(weights)
     bounds = LengthBounds(lmin, lmin + len(pmf) - 1, open_ended=open_ended)
     got = length_from_distribution(pmf, bounds, q=0.5)
