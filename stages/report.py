@@ -50,9 +50,19 @@ class Marking:
 
 
 def write_map_copy(run_dir: Path, topomap: TopoMap) -> Path:
+    """The map a run learned with, as `map.yaml` in its directory: the file it was read
+    from, as written (its comments and style are what `growbw check RUN --fix` keeps),
+    where that file still is this map; else the map itself, written out."""
+    path = run_dir / "map.yaml"
+    source = Path(topomap.source)
+    try:
+        if source.is_file() and source.resolve() != path.resolve() and map_to_spec(load_map(source)) == map_to_spec(topomap):
+            atomic_write_text(path, source.read_text(encoding="utf-8"))
+            return path
+    except (OSError, GrowbwError):
+        pass  # gone or changed since: the map itself
     buf = io.StringIO()
     YAML().dump(map_to_spec(topomap), buf)
-    path = run_dir / "map.yaml"
     atomic_write_text(path, buf.getvalue())
     return path
 

@@ -174,6 +174,18 @@ def test_check_command_exit_codes_and_fix(learned_run, tmp_path: Path) -> None:
     assert load_map(fixed).nodes["B"].openings == frozenset({Heading.N})
 
 
+def test_fix_without_map_keeps_the_map_as_written(learned_run, tmp_path: Path) -> None:
+    """The run keeps the map it learned with as the user wrote it, so `--fix` without
+    `--map` keeps its comments too."""
+    root, map_path, _ = learned_run
+    assert (root / "out" / "map.yaml").read_text() == map_path.read_text()
+    fixed = tmp_path / "fixed.yaml"
+    got = CliRunner().invoke(app, ["check", str(root / "out"), "--fix", str(fixed), "--catalog", str(tmp_path / "c.duckdb")])
+    assert got.exit_code == 1, got.output
+    assert fixed.read_text().startswith("# the test building")
+    assert load_map(fixed).nodes["B"].openings == frozenset({Heading.N})
+
+
 def test_bad_input_is_one_line_and_exit_2(learned_run, tmp_path: Path) -> None:
     root, _, _ = learned_run
     catalog = str(tmp_path / "c.duckdb")
