@@ -3,7 +3,7 @@
 Writes into the run's directory: `plots/` (map, lengths, bounds, entropy as PNG and SVG),
 `report.html` (the pictures and the tables), `map.mcap` (the learned map for Foxglove),
 `model.json` (the learned POMDP for navigation code) and `map.yaml` (the map learned
-against, so that the directory stands on its own). A fleet version is a run too: its map
+against, as its file was written, so that the directory stands on its own). A fleet version is a run too: its map
 is read from its `model.json`, and its report shows the robots' models and health.
 
 Mistakes are marked against a truth at a tolerance: those given, or else those of the
