@@ -14,7 +14,7 @@ from pathlib import Path
 import pyarrow as pa
 
 from pipeline.check import CheckResult, CheckSettings
-from pipeline.check.budget import EM_ITERATION_WORK, check_budget
+from pipeline.check.budget import check_budget, learning_work
 from pipeline.errors import MapError, ReportsError
 from pipeline.learn.estep import DEFAULT_MEMORY_MB, plan_e_step
 from pipeline.learn.evidence import bridged_pieces
@@ -143,11 +143,11 @@ def learn_reports(
         raise ReportsError(f"{report_paths[0]}: no usable steps to learn from")
     if fixed_lengths is not None:
         result = learn(fix_lengths(topomap, fixed_lengths), traces, settings, progress=progress)
-        per_step = sum(r.transitions * r.iterations for r in result.rounds)
+        per_step = result.transition_iterations
     else:
         robust = learn_robust(topomap, traces, settings, progress=progress)
         result, per_step = robust.result, sum(r.transition_iterations for r in robust.starts)
-    work = EM_ITERATION_WORK * result.steps * per_step
+    work = learning_work(per_step, result.steps)
     info = RunInfo(run_id=run_id, seed=settings.seed, peak_rss_mb=peak_rss_mb(), e_step_work=work)
     out_dir.mkdir(parents=True, exist_ok=True)
     # from here until the new stamp the directory holds no complete run; the old run's

@@ -10,7 +10,7 @@ of cores; it is close to time on one core (about 1.4 ns a transition-step here).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -18,10 +18,10 @@ from pipeline.check.evidence import map_threads
 
 __all__ = [
     "EM_ITERATION_WORK",
-    "check_budget",
     "FLOOR_WORK",
     "FRESH_ITERATION_WORK",
     "Work",
+    "check_budget",
     "in_order",
     "learning_work",
 ]
@@ -39,10 +39,10 @@ forward scores are cheap; a budget of its learning's second or two would cut the
 shortlist before the right edit (a re-headed corridor on koenig96 went unscored)."""
 
 
-def learning_work(rounds: Iterable[tuple[int, int]], steps: int) -> float:
-    """The E-step work of GROW-BW rounds, each (transitions, EM iterations), over `steps`
-    steps, in forward transition-steps."""
-    return EM_ITERATION_WORK * steps * float(sum(t * k for t, k in rounds))
+def learning_work(transition_iterations: float, steps: int) -> float:
+    """The E-step work of Baum-Welch over `steps` steps, forward transition-steps, from its
+    rounds' transitions times their EM iterations, summed (`grow_bw.transition_iterations`)."""
+    return EM_ITERATION_WORK * steps * float(transition_iterations)
 
 
 def check_budget(learned_work: float | None) -> float | None:

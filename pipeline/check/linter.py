@@ -376,16 +376,14 @@ def _fresh_fit(topomap: TopoMap, traces: Sequence[Trace], settings: LearnSetting
     learned = grow_bw.learn(topomap, traces, quick)
     fit = fit_map(topomap, learned.pomdp.bounds, learned.params, traces, settings, s.iterations)
     steps = sum(len(t) for t in traces)
-    done = FRESH_ITERATION_WORK / EM_ITERATION_WORK * learning_work(
-        ((r.transitions, r.iterations) for r in learned.rounds), steps,
-    )
+    done = FRESH_ITERATION_WORK / EM_ITERATION_WORK * learning_work(learned.transition_iterations, steps)
     return fit, done + _fit_work(fit, steps, s)
 
 
 def _fit_work(fit: Fit, steps: int, s: CheckSettings) -> float:
     """The work of the few EM iterations a scored map gets (all of them, whether or not
     they converged sooner: the budget counts what was allowed, the same on any machine)."""
-    return learning_work([(fit.pomdp.n_transitions, s.iterations)], steps)
+    return learning_work(fit.pomdp.n_transitions * s.iterations, steps)
 
 
 def _score_fold(

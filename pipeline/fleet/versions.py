@@ -15,6 +15,7 @@ import pyarrow as pa
 from pipeline.check import CheckSettings, check_map, map_issues_table
 from pipeline.check.budget import check_budget, learning_work
 from pipeline.fleet.learner import NightResult
+from pipeline.learn.grow_bw import transition_iterations
 from pipeline.fleet.state import write_state
 from pipeline.learn.evidence import bridged_pieces
 from pipeline.learn.grow_bw import LearnSettings
@@ -106,7 +107,7 @@ def write_version(
         write_model_json(built / "model.json", result.pomdp, site_model)
         if traces:
             steps = sum(len(t) for t in traces)
-            budget = check_budget(learning_work(((r.transitions, r.iterations) for r in result.rounds), steps))
+            budget = check_budget(learning_work(transition_iterations(result.rounds), steps))
             check = check_map(result.pomdp, site_model, traces, settings, CheckSettings(budget_work=budget))
             write_table(map_issues_table(check, f"{site}/v{version}"), built / "map_issues.parquet")
         write_stamp(built, f"{site}/v{version}")  # a version is a run: complete once renamed in place

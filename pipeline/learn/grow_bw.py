@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any, ClassVar, Generic, Protocol, TypeVar
 
@@ -64,6 +64,7 @@ __all__ = [
     "grow_rounds",
     "out_of_rounds",
     "learn",
+    "transition_iterations",
 ]
 
 
@@ -86,6 +87,12 @@ class RoundRecord:
     """Groups whose floor rose after the round."""
 
 
+def transition_iterations(rounds: Iterable[RoundRecord]) -> int:
+    """The E-step work of Baum-Welch rounds a step: each one's transitions times its EM
+    iterations, summed (times the steps, the transition-steps they took)."""
+    return sum(r.transitions * r.iterations for r in rounds)
+
+
 @dataclass(frozen=True)
 class LearnResult:
     """A learned model and the record of how it was learned."""
@@ -103,6 +110,11 @@ class LearnResult:
     @property
     def iterations(self) -> int:
         return sum(r.iterations for r in self.rounds)
+
+    @property
+    def transition_iterations(self) -> int:
+        """Its E-step work a step: each round's transitions times its EM iterations, summed."""
+        return transition_iterations(self.rounds)
 
     @property
     def log_likelihood(self) -> float:

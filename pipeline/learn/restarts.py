@@ -316,8 +316,9 @@ def learn_robust(
         prior = answer_log_prior(topomap, lengths, settings, constraints)
         results.append(result)
         seconds = result.seconds + time.perf_counter() - started
-        work = sum(r.transitions * r.iterations for r in result.rounds)
-        records.append(StartRecord(start, lengths, result.log_likelihood, fixed, prior, seconds, work))
+        records.append(StartRecord(
+            start, lengths, result.log_likelihood, fixed, prior, seconds, result.transition_iterations,
+        ))
         if progress is not None and settings.starts > 1:
             where = "default start" if start is None else "start " + ", ".join(f"{g}={v:g}" for g, v in start.items())
             progress(f"{where}: log-likelihood {result.log_likelihood:.2f}, its lengths fixed {fixed:.2f}")

@@ -56,8 +56,8 @@ def test_no_budget_keeps_everything() -> None:
 
 
 def test_learning_work_counts_forward_and_backward_per_iteration() -> None:
-    assert learning_work([(100, 2), (50, 1)], steps=10) == 3.0 * 10 * (200 + 50)
-    assert learning_work([], steps=10) == 0.0
+    assert learning_work(100 * 2 + 50 * 1, steps=10) == 3.0 * 10 * (200 + 50)
+    assert learning_work(0, steps=10) == 0.0
 
 
 def test_the_budget_is_the_learning_work_at_least_the_floor() -> None:
