@@ -3,8 +3,9 @@
 Writes into the run's directory: `plots/` (map, lengths, bounds, entropy as PNG and SVG),
 `report.html` (the pictures and the tables), `map.mcap` (the learned map for Foxglove),
 `model.json` (the learned POMDP for navigation code) and `map.yaml` (the map learned
-against, as its file was written, so that the directory stands on its own). A fleet version is a run too: its map
-is read from its `model.json`, and its report shows the robots' models and health.
+against, as its file was written, so that the directory stands on its own). A fleet
+version is a run too: its map is read from its `model.json`, and its report shows the
+robots' models and health.
 
 Mistakes are marked against a truth at a tolerance: those given, or else those of the
 run's evaluation (`metrics.parquet`), so the picture and the score always agree.
@@ -56,7 +57,8 @@ def write_map_copy(run_dir: Path, topomap: TopoMap) -> Path:
     path = run_dir / "map.yaml"
     source = Path(topomap.source)
     try:
-        if source.is_file() and source.resolve() != path.resolve() and map_to_spec(load_map(source)) == map_to_spec(topomap):
+        as_written = source.is_file() and source.resolve() != path.resolve()
+        if as_written and map_to_spec(load_map(source)) == map_to_spec(topomap):
             atomic_write_text(path, source.read_text(encoding="utf-8"))
             return path
     except (OSError, GrowbwError):
