@@ -20,6 +20,7 @@ from pipeline.check import (
 )
 from pipeline.check.budget import check_budget
 from pipeline.errors import GrowbwError, MapError
+from pipeline.hashing import file_digest
 from pipeline.model.params import ModelParams
 from pipeline.model.pomdp import Pomdp
 from pipeline.model.topomap import TopoMap, load_map, map_to_spec
@@ -69,10 +70,15 @@ def run_reports(run_dir: Path) -> list[Path]:
         own = run_dir / "logs" / log_id / "reports.parquet"
         if own.exists():
             found.append(own)
-    found += [p for p in candidates if p.exists() and p not in found]
+    # a run directory copied or moved keeps its logs/ and lists the old ones: one log once
+    held = {file_digest(p) for p in found}
+    for path in candidates:
+        if path.exists() and (digest := file_digest(path)) not in held:
+            found.append(path)
+            held.add(digest)
     if not found:
         raise GrowbwError(f"{run_dir}: the reports of its logs are gone (logs/<log_id>/reports.parquet)")
-    return sorted(set(found))
+    return sorted(found)
 
 
 def _settings_of(pomdp: Pomdp, seed: int = 0) -> LearnSettings:

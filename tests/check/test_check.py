@@ -186,6 +186,29 @@ def test_fix_without_map_keeps_the_map_as_written(learned_run, tmp_path: Path) -
     assert load_map(fixed).nodes["B"].openings == frozenset({Heading.N})
 
 
+def test_a_copied_run_reads_each_log_once(traces, tmp_path: Path) -> None:
+    """A run directory copied elsewhere keeps its `logs/` and lists the old ones in
+    `reports.txt`: the same log is read once, not twice."""
+    import shutil
+
+    from pipeline.tables import make_table
+    from stages.check import REPORTS_LIST, run_reports
+
+    old, copy_ = tmp_path / "old", tmp_path / "copy"
+    (old / "logs" / "L1").mkdir(parents=True)
+    write_table(traces_to_table(traces[:1]), old / "logs" / "L1" / "reports.parquet")
+    usage = {name: [] for name in table_schema("usage").names}
+    for name, value in (("run_id", "r"), ("log_id", "L1"), ("steps", 1), ("usable_steps", 1), ("unexplained_steps", 0),
+                        ("used_steps", 1), ("pieces", 1), ("used_fraction", 1.0)):
+        usage[name].append(value)
+    write_table(make_table("usage", usage), old / "usage.parquet")
+    (old / REPORTS_LIST).write_text(f"{old / 'logs' / 'L1' / 'reports.parquet'}\n")
+    shutil.copytree(old, copy_)
+    assert run_reports(copy_) == [copy_ / "logs" / "L1" / "reports.parquet"]
+    shutil.rmtree(copy_ / "logs")  # moved without its logs: the listed ones still count
+    assert run_reports(copy_) == [old / "logs" / "L1" / "reports.parquet"]
+
+
 def test_bad_input_is_one_line_and_exit_2(learned_run, tmp_path: Path) -> None:
     root, _, _ = learned_run
     catalog = str(tmp_path / "c.duckdb")
