@@ -7,7 +7,8 @@ steps in one corridor only, then the corridor's other end node. Its length is th
 on the odometer (`Trace.odometer_m`) between where the robot was at the centres of the two
 nodes, placed by the best evidence each visit has:
 
-- a turn at the node: the robot turns where the corridors cross (`TURN_SD_M`);
+- a turn at the node: the robot turns where the corridors cross (`TURN_SD_M`), unless its
+  turns there cancel (a right then a left, weaving through a rotunda: no corner);
 - else the middle of the corridor-sized side opening nearest the visit, within
   `MOUTH_SEARCH_M` (the route may put the node a metre off): the crossing corridor's
   mouth (`OPENING_SD_M`);
@@ -99,7 +100,8 @@ def _visit(node: int, first: int, last: int, trace: Trace, previous_m: float = m
     must lie nearer this node than the previous visit's centre `previous_m`."""
     steps = range(first, last + 1)
     turns = [k for k in steps if trace.actions[k] != Action.FORWARD and not math.isnan(trace.odometer_m[k])]
-    if turns:
+    quarter_turns = sum(1 if trace.actions[k] == Action.TURN_LEFT else -1 for k in turns)
+    if turns and quarter_turns % 4:  # turns that cancel (a weave through a rotunda) are no corner
         return _Visit(node, first, last, float(trace.odometer_m[turns[0]]), TURN_SD_M)
     arrived = float(trace.odometer_m[first])
     mouth = _nearest_mouth(trace, first, arrived, previous_m)

@@ -130,3 +130,25 @@ def test_a_length_from_the_distribution_alone_lies_in_its_interval_and_its_range
 def test_a_sure_length_from_the_distribution_is_its_metre():
     got = length_from_distribution(np.array([0.0, 1.0, 0.0]), LengthBounds(4, 6, open_ended=False), q=0.5)
     assert (got.length_m, round(got.lo_m, 6), round(got.hi_m, 6)) == (5.0, 4.55, 5.45)
+
+
+def test_turns_that_cancel_are_no_corner():
+    """A robot weaving through a node (a right turn, then a left) has not turned there onto
+    another corridor: the node is placed by the crossing's mouth, not by the first turn; a
+    real corner (one turn) or a turn round (two) still places it."""
+    from pipeline.results.fine_lengths import _visit
+
+    def visit(turns: list[Action]):
+        actions = np.array([Action.FORWARD, *turns, Action.FORWARD], dtype=np.int8)
+        n = len(actions)
+        odometer = np.array([10.0] + [10.0] * len(turns) + [11.0])
+        opening = np.full(n, np.nan)
+        opening[-1] = 11.5  # the crossing corridor's mouth, seen beside the robot
+        trace = Trace("t", actions, np.full((n, 3), NO_READING, dtype=np.int8), odometer_m=odometer, opening_m=opening)
+        return _visit(0, 0, n - 1, trace)
+
+    weave = visit([Action.TURN_RIGHT, Action.TURN_LEFT])
+    assert (weave.centre_m, weave.sd_m) == (11.5, OPENING_SD_M)
+    for turns in ([Action.TURN_RIGHT], [Action.TURN_LEFT, Action.TURN_LEFT]):
+        corner = visit(turns)
+        assert (corner.centre_m, corner.sd_m) == (10.0, TURN_SD_M)
