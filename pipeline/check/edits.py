@@ -199,11 +199,12 @@ class RelaxBounds(MapEdit):
 
 
 def edited_map(topomap: TopoMap, edits: Sequence[MapEdit]) -> TopoMap:
-    """The map with the edits applied; a MapError if they make an invalid map."""
+    """The map with the edits applied; a MapError if they make an invalid map (the edits
+    write only what the schema allows, so the map's consistency rules decide)."""
     spec = map_to_spec(topomap)
     for edit in edits:
         edit.apply(spec)
-    return parse_map(spec, source=topomap.source)
+    return parse_map(spec, source=topomap.source, check_schema=False)
 
 
 def _round_trip() -> YAML:

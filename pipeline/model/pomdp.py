@@ -314,7 +314,8 @@ def _parallel_chains(
         return chain_start[length] + position - 1
 
     moves = []
-    for end, travel, step in ((ends[0], c.heading, +1), (ends[1], c.heading.opposite, -1)):
+    directions = ((int(c.heading), +1), (int(c.heading.opposite), -1))  # plain ints: the moves become an array
+    for end, (travel, step) in zip(ends, directions, strict=True):
         for k, length in enumerate(lengths):
             first = cell(length, 1 if step > 0 else length - 1)
             moves.append(_Move(end, travel, first, length=param + k))
@@ -322,7 +323,7 @@ def _parallel_chains(
         loops = b.open_ended and length == b.lmax
         for position in range(1, length):
             here = cell(length, position)
-            for travel, step in ((c.heading, +1), (c.heading.opposite, -1)):
+            for travel, step in directions:
                 ahead = cell(length, position + step)
                 move = _Move(here, travel, ahead)
                 moves += _looping(move, q) if loops and position == looping_cell(length) else [move]
@@ -341,7 +342,7 @@ def _linear_chain(
     def cell(position: int) -> int:
         return ends[0] if position == 0 else first_cell + position - 1
 
-    towards_to, towards_from = c.heading, c.heading.opposite
+    towards_to, towards_from = int(c.heading), int(c.heading.opposite)
     moves = []
     for position in range(b.lmax):
         here, length = cell(position), position + 1  # leaving now makes `length` metres

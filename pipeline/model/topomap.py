@@ -319,12 +319,14 @@ def load_map(path: Path | str) -> TopoMap:
     return parse_map(read_yaml(path), source=str(path))
 
 
-def parse_map(data: Any, source: str = "<map>") -> TopoMap:
-    """Validate parsed map data against the schema and the map's own consistency rules."""
+def parse_map(data: Any, source: str = "<map>", *, check_schema: bool = True) -> TopoMap:
+    """Validate parsed map data against the schema and the map's own consistency rules
+    (without `check_schema`, the rules alone: for a map that code built from a valid one,
+    such as the map check's edited maps, which it builds by the hundred)."""
     data = _normalise_names(data)
     if data is None:
         raise MapError(f"{source}: the file is empty")
-    errors = list(_topomap_validator().iter_errors(data))
+    errors = list(_topomap_validator().iter_errors(data)) if check_schema else []
     if errors:
         err = jsonschema.exceptions.best_match(errors)
         raise _fail(source, err.absolute_path, schema_message(err))
