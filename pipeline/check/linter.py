@@ -12,8 +12,10 @@
    the learned lengths under a uniform prior against under the sketch's.
 3. A model learned against a map broken at one place may have folded the logs onto part
    of the map, leaving regions never visited, where neither votes nor warm-started
-   scores see the break. When no edit reached the threshold warm, the edits at the edge
-   of such a fold are scored again with their maps learned afresh (`_fold_candidates`).
+   scores see the break. Unless the strongest warm finding already makes the map fit,
+   the edits in such a fold's region, nearest its edge first, are scored again with
+   their maps learned afresh (`_fold_candidates`), as are the hard bounds the learned
+   lengths press against where nothing folded.
 4. Findings are the edits above the threshold, strongest first, one per place.
 5. `map_mismatch`: the learned model explains the logs better than its definite building
    (one length per corridor, actions as reliable as the factory's) by more than it explains
@@ -95,15 +97,15 @@ class CheckSettings:
     """E-step work the check may do, forward transition-steps (`pipeline.check.budget`;
     `growbw learn` gives it its learning's, at least `FLOOR_WORK`): the shortlist
     forward-scores candidates, most voted first, until 60 % of it, EM scores the rest
-    until 90 % (three always are; until 40 % where a fold's edits are to be learned
-    afresh, which start until 90 %), then the fit test. None: no budget."""
+    until 90 % (three always are; until 25 % where edits are to be learned afresh,
+    which start until 90 %), then the fit test. None: no budget."""
     mismatch_bits: float = MISMATCH_BITS
     mismatch_samples: int = 6
     """Samples of the learned model's definite building the logs are compared with."""
     mismatch_edits: int = 3
     """The best single edits each of which must leave the mismatch standing."""
-    fold_candidates: int = 12
-    """Edits at the edge of a fold learned afresh at most (`_fold_candidates`)."""
+    fold_candidates: int = 24
+    """Edits of a fold (or bounds pressed on) learned afresh at most (`_fold_candidates`)."""
 
 
 @dataclass(frozen=True)
@@ -212,6 +214,11 @@ def _holding(topomap: TopoMap, corridor: str, key: str) -> tuple[str, ...]:
     )
 
 
+_PRESSED_VOTES = 100.0
+"""The votes of a bound the learned lengths press against (p > 0.3 at it): ahead of
+every structural edit in the shortlist."""
+
+
 def _bound_candidates(fit: Fit, settings: LearnSettings) -> list[_Candidate]:
     """Once per length group and bound: a hard bound the learned lengths pile up against,
     or a hard max_m they stay below (a learner held below the true length may settle on a
@@ -229,7 +236,7 @@ def _bound_candidates(fit: Fit, settings: LearnSettings) -> list[_Candidate]:
             relaxed.add((group.name, "max_m"))
             edit = RelaxBounds(name, "max_m", _holding(topomap, name, "max_m"))
             out.append(_Candidate(
-                "length_conflict", name, None, edit, (100.0 if pressed else 0.0) + float(pmf[-1]),
+                "length_conflict", name, None, edit, (_PRESSED_VOTES if pressed else 0.0) + float(pmf[-1]),
                 f"the learned length of {name} " + ("presses against" if pressed else "is held by")
                 + f" its max_m {c.max_m} (p = {pmf[-1]:.2f} at the bound)",
                 frozenset({(name, "max_m")}), relaxed=_relaxed_bounds(pomdp, edit, settings)))
@@ -238,7 +245,7 @@ def _bound_candidates(fit: Fit, settings: LearnSettings) -> list[_Candidate]:
             relaxed.add((group.name, "min_m"))
             edit = RelaxBounds(name, "min_m", _holding(topomap, name, "min_m"))
             out.append(_Candidate(
-                "length_conflict", name, None, edit, 100.0 + float(pmf[0]),
+                "length_conflict", name, None, edit, _PRESSED_VOTES + float(pmf[0]),
                 f"the learned length of {name} presses against its min_m {c.min_m} "
                 f"(p = {pmf[0]:.2f} at the bound)", frozenset({(name, "min_m")}),
                 relaxed=_relaxed_bounds(pomdp, edit, settings)))
@@ -310,25 +317,34 @@ def _finding(candidate: _Candidate, fit: Fit, reference: float, how: str = "") -
 
 
 def _fold_edge(topomap: TopoMap, corridor_steps: np.ndarray) -> dict[str, int]:
-    """The nodes near where corridors the learned model drove meet corridors it never
-    drove, each with its distance in corridors from that meeting (0 or 1).
+    """The nodes where corridors the learned model drove meet corridors it never drove
+    (distance 0), and the nodes of the region never driven, each with its distance in
+    corridors from such a meeting.
 
     A model learned against a map broken at one place can fold the logs onto part of the
     map (a re-headed corridor cuts a straight hallway in two; a max_m too short leaves the
-    far half with nowhere to be), so that whole regions are never visited and the votes
-    and warm-started scores see nothing wrong where the map is. The break is then at the
-    fold's edge, or a corridor into the region never visited."""
+    far half with nowhere to be; a spur left off the map makes the robot's trip up it
+    look like a trip up another spur, with the hallway taken the other way round), so
+    that whole regions are never visited and the votes and warm-started scores see
+    nothing wrong where the map is. The break is then at the fold's edge, or in the
+    region never visited, nearest the edge most often."""
     index = {name: k for k, name in enumerate(topomap.corridors)}
     driven = {name: corridor_steps[k] >= 1.0 for name, k in index.items()}
     edge = {
         node: 0 for node in topomap.nodes
         if len({driven[c] for c in topomap.exits(node).values()}) == 2
     }
-    for node in list(edge):
-        for c in topomap.exits(node).values():
-            corridor = topomap.corridors[c]
-            if not driven[c]:
-                edge.setdefault(corridor.end if corridor.start == node else corridor.start, 1)
+    frontier = list(edge)
+    while frontier:
+        reached = []
+        for node in frontier:
+            for c in topomap.exits(node).values():
+                corridor = topomap.corridors[c]
+                other = corridor.end if corridor.start == node else corridor.start
+                if not driven[c] and other not in edge:
+                    edge[other] = edge[node] + 1
+                    reached.append(other)
+        frontier = reached
     return edge
 
 
@@ -340,11 +356,19 @@ folds a model) before those that change only what the sensors should see."""
 def _fold_candidates(
     candidates: Sequence[_Candidate], topomap: TopoMap, corridor_steps: np.ndarray, most: int
 ) -> list[_Candidate]:
-    """The edits that touch a fold's edge, and the hard bounds, in the order worth
-    learning them afresh: structure first, nearest the edge first, then by votes."""
+    """The edits in a fold's region never driven, and the hard bounds, in the order worth
+    learning them afresh: nearest the edge first, and at each distance re-headings and
+    bounds before passages before openings (an edit ranks by its distance in corridors
+    plus 0, 1 or 2), then by votes; openings only within a corridor of the edge.
+
+    Without a fold, the hard bounds that the learned lengths press against: a model
+    learned under a max_m too short has bent its actuator model to the short length (the
+    robot's surplus metres explained as slips), so that a warm start from it stays at the
+    bound once the bound is dropped, and only a fresh learn sees the longer length."""
     edge = _fold_edge(topomap, corridor_steps)
     if not edge:
-        return []
+        pressed = [c for c in candidates if isinstance(c.edit, RelaxBounds) and c.votes >= _PRESSED_VOTES]
+        return sorted(pressed, key=lambda c: -c.votes)[:most]
 
     def distance(c: _Candidate) -> int | None:
         if isinstance(c.edit, RelaxBounds):
@@ -352,8 +376,15 @@ def _fold_candidates(
         near = [edge[n] for n, _ in c.sites if n in edge]
         return min(near) if near else None
 
-    touching = {c.edit: (d, c) for c in candidates if (d := distance(c)) is not None and _valid(topomap, c.edit)}
-    ranked = sorted(touching.values(), key=lambda dc: (_FOLD_ORDER.get(type(dc[1].edit), 3), dc[0], -dc[1].votes))
+    def rank(dc: tuple[int, _Candidate]) -> tuple[int, int, float]:
+        order = _FOLD_ORDER.get(type(dc[1].edit), 3)
+        return dc[0] + order, order, -dc[1].votes
+
+    touching = {
+        c.edit: (d, c) for c in candidates
+        if (d := distance(c)) is not None and (d <= 1 or _FOLD_ORDER.get(type(c.edit), 3) < 2) and _valid(topomap, c.edit)
+    }
+    ranked = sorted(touching.values(), key=rank)
     return [c for _, c in ranked[:most]]
 
 
@@ -430,14 +461,14 @@ def _candidate_map(topomap: TopoMap, edit: MapEdit) -> TopoMap:
 
 def _proxy_changes(topomap: TopoMap, edit: MapEdit) -> dict[tuple[int, int], int] | None:
     """The side classes an edit changes at nodes, where that is all it changes to the
-    sensors (the transitions of a new corridor aside); None where it changes more."""
+    sensors (a removed corridor's transitions aside); None where it changes more (a new
+    spur: its gain is that the robot can drive into it, which its side class alone
+    does not show)."""
     index = {name: i for i, name in enumerate(topomap.nodes)}
     if isinstance(edit, AddOpening):
         return {(index[edit.node], int(edit.side)): SensorClass.DOOR}
     if isinstance(edit, RemoveOpening):
         return {(index[edit.node], int(edit.side)): SensorClass.WALL}
-    if isinstance(edit, AddSpur):
-        return {(index[edit.node], int(edit.side)): SensorClass.CORRIDOR}
     if isinstance(edit, RemoveCorridor):
         c = topomap.corridors[edit.corridor]
         return {(index[c.start], int(c.heading)): SensorClass.WALL,
@@ -506,6 +537,28 @@ def wall_openings(fit: Fit) -> tuple[float, float, float]:
         return n, p1, 0.0
     nats = k * math.log(p1 / p0) + (n - k) * math.log((1 - p1) / (1 - p0))
     return n, p1, nats * BITS
+
+
+def _settled(
+    fitted: Sequence[tuple[Finding, Fit]], traces: Sequence[Trace], settings: LearnSettings,
+    s: CheckSettings, workers: int,
+) -> bool:
+    """Whether the strongest warm finding undoes the fold: a dropped bound (the bound was
+    what held the lengths), or an edit whose edited map passes the fit test (`_mismatch`'s).
+    A finding whose map still fails may itself be the fold's doing (the robot put where
+    it was not: a wall seen where the map has a door), and the fold's edits are learned
+    afresh."""
+    above = [
+        (f, fit) for f, fit in fitted
+        if f.evidence_bits >= max(needs_bits(f.kind, s.threshold_bits), needs_bits(f.kind))
+    ]
+    if not above:
+        return False
+    top, fit = max(above, key=lambda ff: ff[0].evidence_bits)
+    if isinstance(top.edit, RelaxBounds):  # its lengths start spread: the fit test cannot judge it (`_mismatch`)
+        return True
+    test = definite_test(fit.pomdp, fit.params, traces, s.mismatch_samples, settings.seed, workers, keep_one_group=False)
+    return test.excess_bits < s.mismatch_bits
 
 
 def _mismatch(
@@ -637,10 +690,10 @@ def check_map(
         fitted.extend(got for _, got in scored if got is not None)
         return k + len(scored)
 
-    # with a fold's edge, warm scores get 40 % of the budget and the fresh learns the
-    # rest, unless a warm edit is already a finding
-    k = score_warm(0, 0.4 if folded else 0.9)
-    if folded and not any(f.evidence_bits >= max(needs_bits(f.kind, s.threshold_bits), needs_bits(f.kind)) for f, _ in fitted):
+    # with a fold, warm scores get a quarter of the budget and the fresh learns the rest,
+    # unless a warm finding already makes the map fit (else it may be the fold's doing)
+    k = score_warm(0, 0.25 if folded else 0.9)
+    if folded and not _settled(fitted, traces, settings, s, workers):
         fitted += _score_fold(folded, base, traces, settings, s, work, workers)
     else:
         score_warm(k, 0.9)

@@ -87,6 +87,30 @@ def test_unmapped_passage(traces) -> None:
     assert isinstance(top.edit, AddSpur)
 
 
+def test_the_shortlist_scores_a_new_spur_with_its_corridor() -> None:
+    """A spur's forward score lets the robot drive into it: the 6 m spur left off the map
+    is the edit shortlisted first, not the opening at its mouth (which is all a side
+    class changed alone would show)."""
+    from pipeline.check.budget import Work
+    from pipeline.check.evidence import fit_map
+    from pipeline.check.linter import CheckSettings, _shortlist, _structure_candidates
+    from pipeline.check.votes import collect_votes
+
+    def drop_spur(spec: dict) -> None:
+        del spec["corridors"]["bs"], spec["nodes"]["S"]
+
+    rng = np.random.default_rng(2)
+    traces = [s.trace for s in sample_traces(_map(BUILDING), {**TRUTH, "bs": 6}, rng, n_traces=2, coverage=2)]
+    settings = LearnSettings(seed=2, workers=1, iterations=30)
+    result = learn(_map(_broken(drop_spur)), traces, settings)
+    s = CheckSettings(max_candidates=1)
+    base = fit_map(result.pomdp.topomap, result.pomdp.bounds, result.params, traces, settings, s.iterations)
+    everything = _structure_candidates(base.pomdp, collect_votes(base.pomdp, base.params, traces), s, everything=True)
+    assert len(everything) > 10
+    shortlisted = [c.edit for c in _shortlist(everything, base, traces, settings, s, Work(None))]
+    assert shortlisted == [AddSpur("B", Heading.S, "BS", "bs")], shortlisted
+
+
 def test_wrong_heading(traces) -> None:
     check = _check(_broken(lambda s: s["corridors"]["cd"].__setitem__("heading", "S")), traces)
     top = check.findings[0]
@@ -97,6 +121,40 @@ def test_wrong_heading(traces) -> None:
 def test_length_conflict_with_a_sketch(traces) -> None:
     check = _check(_broken(lambda s: s["corridors"]["bc"].__setitem__("sketch_m", 14)), traces)
     assert [(f.kind, f.place) for f in check.findings][:1] == [("length_conflict", "bc")]
+
+
+def test_a_max_m_too_short_is_found_by_learning_it_afresh() -> None:
+    """The dead end cd is 7 m and its max_m 3, driven once: the model learned under the
+    bound explains the surplus metres by slips elsewhere and all but never drives cd, and
+    dropping the bound gains too little warm. Learned afresh without it, it is found."""
+    truth = {**TRUTH, "cd": 7}
+    rng = np.random.default_rng(2)
+    traces = [s.trace for s in sample_traces(_map(BUILDING), truth, rng, n_traces=2, coverage=1)]
+    settings = LearnSettings(seed=2, workers=1, iterations=30)
+    result = learn(_map(_broken(lambda s: s["corridors"]["cd"].__setitem__("max_m", 3))), traces, settings)
+    check = check_map(result.pomdp, result.params, traces, settings)
+    top = check.findings[0]
+    assert (top.kind, top.place) == ("length_conflict", "cd"), [(f.kind, f.place) for f in check.findings]
+    assert "learned afresh" in top.detail and top.evidence_bits >= needs_bits(top.kind), (top.detail, top.evidence_bits)
+
+
+def test_bounds_pressed_on_are_learned_afresh_where_nothing_folded() -> None:
+    """Every corridor driven: no fold's edits, but a hard bound the learned lengths press
+    against is learned afresh (a warm start from the model bent to it stays at the bound);
+    a bound merely held, and other edits, are not."""
+    from pipeline.check.edits import RelaxBounds
+    from pipeline.check.linter import _PRESSED_VOTES, _Candidate, _fold_candidates
+
+    topomap = _map(BUILDING)
+
+    def candidate(edit, votes: float) -> _Candidate:
+        return _Candidate("length_conflict", "bc", None, edit, votes, "", frozenset({("bc", "max_m")}))
+
+    pressed = candidate(RelaxBounds("bc", "max_m", ()), _PRESSED_VOTES + 0.6)
+    held = candidate(RelaxBounds("cd", "max_m", ()), 0.2)
+    opening = _Candidate("missing_opening", "C", Heading.E, AddOpening("C", Heading.E), 3.0, "", frozenset({("C", "E")}))
+    driven = np.full(len(topomap.corridors), 5.0)
+    assert _fold_candidates([held, opening, pressed], topomap, driven, 24) == [pressed]
 
 
 def test_edits_keep_the_map_valid() -> None:
@@ -240,7 +298,8 @@ def test_the_fold_edge_is_where_driven_corridors_meet_undriven_ones() -> None:
     topomap = _map(spec)
     undriven = {"h1", "h2", "h3", "h4", "h5", "h6", "h7", "h8", "s1"}  # a fold onto the east half
     steps = np.array([0.0 if name in undriven else 5.0 for name in topomap.corridors])
-    assert _fold_edge(topomap, steps) == {"D7": 0, "D6": 1}
+    west = ["D7", "D6", "D5", "J1", "D4", "D3", "D2", "D1", "W0"]  # each a corridor further in
+    assert _fold_edge(topomap, steps) == {**{node: k for k, node in enumerate(west)}, "S1": 4}
     assert _fold_edge(topomap, np.full(len(topomap.corridors), 5.0)) == {}
     assert _fold_edge(topomap, np.zeros(len(topomap.corridors))) == {}
 
@@ -263,6 +322,31 @@ def test_a_fold_is_undone_by_learning_the_edits_at_its_edge_afresh() -> None:
     top = check.findings[0]
     assert (top.kind, top.place, top.edit) == ("wrong_heading", "h7", SetHeading("h7", Heading.E))
     assert top.evidence_bits >= needs_bits(top.kind, check.threshold_bits)
+
+
+def test_a_fold_learns_afresh_the_passages_deep_in_the_region_never_driven() -> None:
+    """The hallway's stairwell spur left off the map: the robot's trip up it is explained as
+    a trip down the lifts' spur with the hallway taken the other way round, so the west half
+    is never driven. The spur's edit is three corridors into that region, and is among the
+    edits learned afresh."""
+    from pipeline.check.linter import CheckSettings, _fold_candidates, _structure_candidates
+    from pipeline.check.votes import Votes
+    from pipeline.model.pomdp import compile_pomdp
+    from pipeline.model.params import LengthBounds
+
+    spec, _ = _hallway()
+    del spec["corridors"]["s1"], spec["nodes"]["S1"]
+    topomap = _map(spec)
+    pomdp = compile_pomdp(topomap, {g.name: LengthBounds(2, 8, open_ended=True) for g in topomap.groups})
+    votes = Votes.empty(len(topomap.nodes), len(topomap.corridors))
+    s = CheckSettings()
+    everything = _structure_candidates(pomdp, votes, s, everything=True)
+    undriven = {"h1", "h2", "h3", "h4", "h5", "h6", "h7", "h8"}
+    steps = np.array([0.0 if name in undriven else 5.0 for name in topomap.corridors])
+    fresh = _fold_candidates(everything, topomap, steps, s.fold_candidates)
+    assert AddSpur("J1", Heading.N, "J1N", "j1n") in [c.edit for c in fresh]
+    near = [type(c.edit).__name__ for c in fresh[:3]]
+    assert near == ["SetHeading", "SetHeading", "SetHeading"], near  # the edge's own corridors first
 
 
 def test_relaxing_a_bound_frees_the_whole_equal_length_group() -> None:

@@ -119,23 +119,56 @@ def test_one_corridor_taken_at_two_lengths_is_no_mismatch() -> None:
     assert "map_mismatch" not in [f.kind for f in check.findings]
 
 
-def test_findings_that_leave_the_map_unfit_are_no_fix() -> None:
+@pytest.fixture(scope="module")
+def fits():
+    """The test building learned from its own log and from the hospital's, each given
+    the check's 3 EM iterations: (fit, logs) by name."""
+    from pipeline.check.evidence import fit_map
+
+    out = {}
+    for name, logs in (("own", _own_traces()), ("other", _example_traces("hospital"))):
+        learned = learn(_building(), logs, SETTINGS)
+        out[name] = fit_map(_building(), learned.pomdp.bounds, learned.params, logs, SETTINGS, 3), logs
+    return out
+
+
+def test_findings_that_leave_the_map_unfit_are_no_fix(fits) -> None:
     """Where the map as it is passes the fit test but edits were found, `map_mismatch`
     stands when the best edited maps still fail it (another building's log, whose
     "findings" fix nothing) and not where they fit (the map's own log)."""
-    from pipeline.check.evidence import fit_map
     from pipeline.check.fit import DefiniteTest
     from pipeline.check.linter import CheckSettings, _mismatch
 
     passing = DefiniteTest(0.0, (0.0,) * 6)
     s = CheckSettings()
-    fitted = {}
-    for name, logs in (("own", _own_traces()), ("other", _example_traces("hospital"))):
-        learned = learn(_building(), logs, SETTINGS)
-        fitted[name] = fit_map(_building(), learned.pomdp.bounds, learned.params, logs, SETTINGS, 3), logs
-    other, other_logs = fitted["other"]
-    own, own_logs = fitted["own"]
+    other, other_logs = fits["other"]
+    own, own_logs = fits["own"]
     found = _mismatch(passing, other, [other], other_logs, SETTINGS, s, found=[other])
     assert found is not None and found.kind == "map_mismatch" and found.evidence_bits >= MISMATCH_BITS
     assert _mismatch(passing, other, [other], other_logs, SETTINGS, s, found=[]) is None
     assert _mismatch(passing, own, [own], own_logs, SETTINGS, s, found=[own]) is None
+
+
+def test_a_warm_finding_settles_a_fold_only_where_its_map_fits(fits) -> None:
+    """With a fold, the edits in its region are learned afresh unless the strongest warm
+    finding's edited map passes the fit test (or drops a bound): a finding on a map that
+    still fails may be the fold's own doing."""
+    from pipeline.check.edits import AddOpening, RelaxBounds
+    from pipeline.check.findings import Finding
+    from pipeline.check.linter import CheckSettings, _settled
+    from pipeline.model.topomap import Heading
+
+    s = CheckSettings()
+
+    def finding(edit, bits: float = 20.0) -> Finding:
+        return Finding("missing_opening", "A", "N", bits, "", edit.describe(), edit, frozenset({("A", "N")}))
+
+    opening = AddOpening("A", Heading.N)
+    for name, settles in (("own", True), ("other", False)):
+        fit, logs = fits[name]
+        assert _settled([(finding(opening), fit)], logs, SETTINGS, s, 1) is settles, name
+    other, other_logs = fits["other"]
+    assert _settled([(finding(RelaxBounds("ab", "max_m", ())), other)], other_logs, SETTINGS, s, 1)
+    own, own_logs = fits["own"]
+    assert not _settled([(finding(opening, bits=1.0), own)], own_logs, SETTINGS, s, 1)  # no finding: nothing settled
+    assert not _settled([], own_logs, SETTINGS, s, 1)
