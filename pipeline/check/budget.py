@@ -71,20 +71,23 @@ def in_order(
     work: Work,
     cost: Callable[[_Out], float],
     may_start: Callable[[int], bool],
+    kept: Callable[[int, _Out], None] | None = None,
 ) -> list[tuple[_In, _Out]]:
     """`fn` over `items` on `workers` threads, a wave at a time, with the results kept in
-    order while `may_start(k)` holds for the k-th item, each one's `cost` counted as it
-    is kept: the decision for an item rests on the work of those before it alone, so
-    that the same items are kept on any number of cores (a wave's results past the
-    first refused item are dropped)."""
-    kept: list[tuple[_In, _Out]] = []
+    order while `may_start(k)` holds for the k-th item, each one's `cost` counted (and
+    `kept(k, result)` told) as it is kept: the decision for an item rests on the results
+    of those before it alone, so that the same items are kept on any number of cores (a
+    wave's results past the first refused item are dropped)."""
+    out: list[tuple[_In, _Out]] = []
     for k in range(0, len(items), max(1, workers)):
         if not may_start(k):
             break
         wave = items[k : k + max(1, workers)]
         for j, (item, result) in enumerate(zip(wave, map_threads(fn, wave, workers), strict=True)):
             if j and not may_start(k + j):
-                return kept
-            kept.append((item, result))
+                return out
+            out.append((item, result))
             work.done += cost(result)
-    return kept
+            if kept is not None:
+                kept(k + j, result)
+    return out

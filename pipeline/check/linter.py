@@ -422,10 +422,13 @@ def _score_fold(
     s: CheckSettings, work: Work, workers: int,
 ) -> list[tuple[Finding, Fit]]:
     """The fold's candidate edits scored with their maps learned afresh, `workers` at a
-    time, started until 90 % of the budget, against the better of the run's model and
-    the map as it is learned afresh alike (so that a fresh start's luck is not credited
-    to an edit; it is learned first, beside the first edit)."""
+    time, against the better of the run's model and the map as it is learned afresh
+    alike (so that a fresh start's luck is not credited to an edit; it is learned first,
+    beside the first edit); started until 90 % of the budget, or until one of them makes
+    the map fit (`_settles`)."""
     topomap = base.pomdp.topomap
+    reference: list[float] = []
+    settled = [False]
 
     def learn_afresh(candidate: _Candidate | None) -> tuple[Fit | None, float]:
         try:
@@ -434,16 +437,29 @@ def _score_fold(
             return None, 0.0
         return _fresh_fit(new_map, traces, settings, s)
 
+    def found(candidate: _Candidate, fit: Fit) -> Finding:
+        return _finding(candidate, fit, reference[0], " (the edited map learned afresh)")
+
     tasks: list[_Candidate | None] = [None, *folded]
-    learned = in_order(learn_afresh, tasks, workers, work, cost=lambda got: got[1], may_start=lambda k: k == 0 or work.within(0.9))
-    fits = [(task, fit) for task, (fit, _) in learned]
-    if not fits or fits[0][1] is None:
+
+    def keep(k: int, got: tuple[Fit | None, float]) -> None:
+        """Record the k-th task's fit as it is kept, in order."""
+        fit, _ = got
+        if fit is None:
+            return
+        candidate = tasks[k]
+        if candidate is None:
+            reference.append(max(base.score, fit.score))
+        elif reference and not settled[0]:
+            settled[0] = _settles(found(candidate, fit), fit, traces, settings, s, workers)
+
+    learned = in_order(
+        learn_afresh, tasks, workers, work, cost=lambda got: got[1],
+        may_start=lambda k: k == 0 or (work.within(0.9) and not settled[0]), kept=keep,
+    )
+    if not reference:
         return []
-    reference = max(base.score, fits[0][1].score)
-    return [
-        (_finding(c, fit, reference, " (the edited map learned afresh)"), fit)
-        for c, fit in fits[1:] if c is not None and fit is not None
-    ]
+    return [(found(c, fit), fit) for c, (fit, _) in learned[1:] if c is not None and fit is not None]
 
 
 def _candidate_map(topomap: TopoMap, edit: MapEdit) -> TopoMap:
@@ -539,26 +555,34 @@ def wall_openings(fit: Fit) -> tuple[float, float, float]:
     return n, p1, nats * BITS
 
 
+def _settles(finding: Finding, fit: Fit, traces: Sequence[Trace], settings: LearnSettings, s: CheckSettings, workers: int) -> bool:
+    """Whether a finding undoes a fold: it reaches its calibrated threshold, its edited
+    map's model drives every corridor, and it drops a bound (the bound was what held the
+    lengths) or its edited map passes the fit test (`_mismatch`'s). A finding that leaves
+    a region undriven or the map unfit may itself be the fold's doing (the robot put
+    where it was not: a wall seen where the map has a door; a spur added one node from
+    the missing one, which the fit test passes)."""
+    if finding.evidence_bits < max(needs_bits(finding.kind, s.threshold_bits), needs_bits(finding.kind)):
+        return False
+    if min(fit.length_counts.values(), default=0.0) < 0.5:
+        return False
+    if isinstance(finding.edit, RelaxBounds):  # its lengths start spread: the fit test cannot judge it (`_mismatch`)
+        return True
+    test = definite_test(fit.pomdp, fit.params, traces, s.mismatch_samples, settings.seed, workers, keep_one_group=False)
+    return test.excess_bits < s.mismatch_bits
+
+
 def _settled(
     fitted: Sequence[tuple[Finding, Fit]], traces: Sequence[Trace], settings: LearnSettings,
     s: CheckSettings, workers: int,
 ) -> bool:
-    """Whether the strongest warm finding undoes the fold: a dropped bound (the bound was
-    what held the lengths), or an edit whose edited map passes the fit test (`_mismatch`'s).
-    A finding whose map still fails may itself be the fold's doing (the robot put where
-    it was not: a wall seen where the map has a door), and the fold's edits are learned
-    afresh."""
-    above = [
-        (f, fit) for f, fit in fitted
-        if f.evidence_bits >= max(needs_bits(f.kind, s.threshold_bits), needs_bits(f.kind))
-    ]
+    """Whether the strongest warm finding undoes the fold (`_settles`): else the fold's
+    edits are learned afresh."""
+    above = [(f, fit) for f, fit in fitted if f.evidence_bits >= max(needs_bits(f.kind, s.threshold_bits), needs_bits(f.kind))]
     if not above:
         return False
-    top, fit = max(above, key=lambda ff: ff[0].evidence_bits)
-    if isinstance(top.edit, RelaxBounds):  # its lengths start spread: the fit test cannot judge it (`_mismatch`)
-        return True
-    test = definite_test(fit.pomdp, fit.params, traces, s.mismatch_samples, settings.seed, workers, keep_one_group=False)
-    return test.excess_bits < s.mismatch_bits
+    finding, fit = max(above, key=lambda ff: ff[0].evidence_bits)
+    return _settles(finding, fit, traces, settings, s, workers)
 
 
 def _mismatch(

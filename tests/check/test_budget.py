@@ -8,6 +8,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -97,3 +98,21 @@ def test_a_loaded_machine_scores_the_same_edits() -> None:
     assert [(c.kind, c.place, c.heading, round(c.evidence_bits, 6)) for c in alone.candidates] == [
         (c.kind, c.place, c.heading, round(c.evidence_bits, 6)) for c in loaded.candidates
     ]
+
+
+@pytest.mark.parametrize("workers", [1, 2, 3])
+def test_a_stop_decided_on_the_results_kept_is_the_same_on_any_number_of_workers(workers: int) -> None:
+    """`kept` is told each result as it is kept, in order, before the next may start: a
+    stop that rests on them (a fold's fresh learns ending once one edit makes the map
+    fit) keeps the same items however many run at a time."""
+    told: list[int] = []
+    stopped = [False]
+
+    def keep(k: int, result: int) -> None:
+        told.append(k)
+        stopped[0] = stopped[0] or result == 3
+
+    out = in_order(lambda x: x, list(range(10)), workers, Work(None), cost=lambda r: 0.0,
+                   may_start=lambda k: not stopped[0], kept=keep)
+    assert [item for item, _ in out] == [0, 1, 2, 3]
+    assert told == [0, 1, 2, 3]
