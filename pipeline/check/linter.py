@@ -215,8 +215,8 @@ def _holding(topomap: TopoMap, corridor: str, key: str) -> tuple[str, ...]:
 
 
 _PRESSED_VOTES = 100.0
-"""The votes of a bound the learned lengths press against (p > 0.3 at it): ahead of
-every structural edit in the shortlist."""
+"""The votes of a bound the learned lengths press against (p > 0.3 at it): more than
+any structural edit's, so that it is forward-scored first in the shortlist."""
 
 
 def _bound_candidates(fit: Fit, settings: LearnSettings) -> list[_Candidate]:
@@ -427,8 +427,8 @@ def _score_fold(
     beside the first edit); started until 90 % of the budget, or until one of them makes
     the map fit (`_settles`)."""
     topomap = base.pomdp.topomap
-    reference: list[float] = []
-    settled = [False]
+    reference: float | None = None
+    settled = False
 
     def learn_afresh(candidate: _Candidate | None) -> tuple[Fit | None, float]:
         try:
@@ -438,26 +438,28 @@ def _score_fold(
         return _fresh_fit(new_map, traces, settings, s)
 
     def found(candidate: _Candidate, fit: Fit) -> Finding:
-        return _finding(candidate, fit, reference[0], " (the edited map learned afresh)")
+        assert reference is not None
+        return _finding(candidate, fit, reference, " (the edited map learned afresh)")
 
     tasks: list[_Candidate | None] = [None, *folded]
 
     def keep(k: int, got: tuple[Fit | None, float]) -> None:
         """Record the k-th task's fit as it is kept, in order."""
+        nonlocal reference, settled
         fit, _ = got
+        candidate = tasks[k]
         if fit is None:
             return
-        candidate = tasks[k]
         if candidate is None:
-            reference.append(max(base.score, fit.score))
-        elif reference and not settled[0]:
-            settled[0] = _settles(found(candidate, fit), fit, traces, settings, s, workers)
+            reference = max(base.score, fit.score)
+        elif reference is not None and not settled:
+            settled = _settles(found(candidate, fit), fit, traces, settings, s, workers)
 
     learned = in_order(
         learn_afresh, tasks, workers, work, cost=lambda got: got[1],
-        may_start=lambda k: k == 0 or (work.within(0.9) and not settled[0]), kept=keep,
+        may_start=lambda k: k == 0 or (work.within(0.9) and not settled), kept=keep,
     )
-    if not reference:
+    if reference is None:
         return []
     return [(found(c, fit), fit) for c, (fit, _) in learned[1:] if c is not None and fit is not None]
 
@@ -555,6 +557,12 @@ def wall_openings(fit: Fit) -> tuple[float, float, float]:
     return n, p1, nats * BITS
 
 
+def _reaches_threshold(finding: Finding, s: CheckSettings) -> bool:
+    """Whether a finding reaches both the user's threshold and its kind's calibrated one
+    (a lower `--threshold` lists more, but does not let a weak edit stop the search)."""
+    return finding.evidence_bits >= max(needs_bits(finding.kind, s.threshold_bits), needs_bits(finding.kind))
+
+
 def _settles(finding: Finding, fit: Fit, traces: Sequence[Trace], settings: LearnSettings, s: CheckSettings, workers: int) -> bool:
     """Whether a finding undoes a fold: it reaches its calibrated threshold, its edited
     map's model drives every corridor, and it drops a bound (the bound was what held the
@@ -562,7 +570,7 @@ def _settles(finding: Finding, fit: Fit, traces: Sequence[Trace], settings: Lear
     a region undriven or the map unfit may itself be the fold's doing (the robot put
     where it was not: a wall seen where the map has a door; a spur added one node from
     the missing one, which the fit test passes)."""
-    if finding.evidence_bits < max(needs_bits(finding.kind, s.threshold_bits), needs_bits(finding.kind)):
+    if not _reaches_threshold(finding, s):
         return False
     if min(fit.length_counts.values(), default=0.0) < 0.5:
         return False
@@ -578,7 +586,7 @@ def _settled(
 ) -> bool:
     """Whether the strongest warm finding undoes the fold (`_settles`): else the fold's
     edits are learned afresh."""
-    above = [(f, fit) for f, fit in fitted if f.evidence_bits >= max(needs_bits(f.kind, s.threshold_bits), needs_bits(f.kind))]
+    above = [(f, fit) for f, fit in fitted if _reaches_threshold(f, s)]
     if not above:
         return False
     finding, fit = max(above, key=lambda ff: ff[0].evidence_bits)
