@@ -376,16 +376,13 @@ def _fold_candidates(
         near = [edge[n] for n, _ in c.sites if n in edge]
         return min(near) if near else None
 
-    def rank(dc: tuple[int, _Candidate]) -> tuple[int, int, float]:
-        order = _FOLD_ORDER.get(type(dc[1].edit), 3)
-        return dc[0] + order, order, -dc[1].votes
-
-    touching = {
-        c.edit: (d, c) for c in candidates
-        if (d := distance(c)) is not None and (d <= 1 or _FOLD_ORDER.get(type(c.edit), 3) < 2) and _valid(topomap, c.edit)
-    }
-    ranked = sorted(touching.values(), key=rank)
-    return [c for _, c in ranked[:most]]
+    ranked: dict[MapEdit, tuple[tuple[int, int, float], _Candidate]] = {}
+    for c in candidates:
+        d, order = distance(c), _FOLD_ORDER.get(type(c.edit), 3)
+        if d is None or (d > 1 and order >= 2) or not _valid(topomap, c.edit):
+            continue
+        ranked[c.edit] = ((d + order, order, -c.votes), c)
+    return [c for _, c in sorted(ranked.values(), key=lambda rc: rc[0])[:most]]
 
 
 def _valid(topomap: TopoMap, edit: MapEdit) -> bool:
@@ -465,8 +462,8 @@ def _score_fold(
 
 
 def _candidate_map(topomap: TopoMap, edit: MapEdit) -> TopoMap:
-    """The edited map; a re-headed corridor without the schema's round trip (the shortlist
-    builds many), a MapError where the new sides are taken."""
+    """The edited map; a re-headed corridor without the round trip through a spec and
+    `parse_map` (the shortlist builds many), a MapError where the new sides are taken."""
     if not isinstance(edit, SetHeading):
         return edited_map(topomap, [edit])
     c = topomap.corridors[edit.corridor]
