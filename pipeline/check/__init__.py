@@ -14,7 +14,6 @@ from pipeline.check.linter import (
     MISMATCH_BITS,
     CheckSettings,
     check_map,
-    with_threshold,
 )
 from pipeline.check.thresholds import KIND_THRESHOLD_BITS, THRESHOLD_BITS, needs_bits
 
@@ -33,6 +32,5 @@ __all__ = [
     "map_issues_table",
     "needs_bits",
     "one_line",
-    "with_threshold",
     "write_fixed_map",
 ]

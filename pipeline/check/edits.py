@@ -108,24 +108,29 @@ class RemoveOpening(MapEdit):
 
 @dataclass(frozen=True)
 class AddSpur(MapEdit):
-    """A corridor the map lacks: from `node` towards `side` to a new dead-end node."""
+    """A corridor the map lacks: from `node` towards `side` to a new node, a dead end
+    but for its `end_openings` (a door at the end of a stairwell's spur)."""
 
     node: str
     side: Heading
     new_node: str
     corridor: str
+    end_openings: tuple[Heading, ...] = ()
 
     def apply(self, spec: Spec) -> None:
         _remove_side(spec, self.node, self.side)
-        spec["nodes"][self.new_node] = _flow_map()
+        order = [h.name for h in Heading]
+        ends = sorted({h.name for h in self.end_openings}, key=order.index)
+        spec["nodes"][self.new_node] = _flow_map({"openings": _flow_seq(ends)} if ends else None)
         spec["corridors"][self.corridor] = _flow_map(
             {"from": self.node, "to": self.new_node, "heading": self.side.name}
         )
 
     def describe(self) -> str:
+        ends = "".join(f", with an opening {h.name} at its end" for h in self.end_openings)
         return (
             f"add a corridor {self.corridor} from {self.node} heading {self.side.name} "
-            f"to a new node {self.new_node}"
+            f"to a new node {self.new_node}{ends}"
         )
 
 

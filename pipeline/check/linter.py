@@ -50,6 +50,7 @@ from pipeline.check.evidence import (
     carry_over,
     fit_map,
     forward_score,
+    map_threads,
     with_side_classes,
 )
 from pipeline.check.findings import CheckResult, Finding
@@ -73,7 +74,7 @@ from pipeline.model.topomap import Heading, TopoMap
 from pipeline.model.traces import Trace
 from pipeline.settings import LearnSettings
 
-__all__ = ["MISMATCH_BITS", "CheckSettings", "check_map", "with_threshold"]
+__all__ = ["MISMATCH_BITS", "CheckSettings", "check_map"]
 
 MISMATCH_BITS = 5.0
 """Evidence `map_mismatch` needs: what the logs gain from the learned model over its
@@ -668,6 +669,53 @@ def _given_stronger(
     return kept
 
 
+_SPUR_END_BITS = 2.0
+"""What an opening at a found spur's end must gain: the spur is already a finding, and its
+end one of four shapes (a dead end, or an opening ahead, left or right), log2(4) bits to
+choose among them. A door seen once from the front gains only 3-4 bits in the spur's few
+warm iterations (7 once the fixed map is learned)."""
+
+
+def _with_spur_ends(
+    findings: Sequence[Finding], fit_of: dict[MapEdit, Fit], traces: Sequence[Trace],
+    settings: LearnSettings, s: CheckSettings, workers: int,
+) -> list[Finding]:
+    """The findings, each new spur given the opening at its end that the logs see (ahead,
+    left or right: a stairwell's door), where it gains `_SPUR_END_BITS` on the spur alone;
+    `fit_of` learns the enriched edits' fits. Without it `--fix` draws the spur as a dead
+    end, and the check of the fixed map asks for the door."""
+    out: list[Finding] = []
+    for f in findings:
+        edit = f.edit
+        spur = fit_of.get(edit) if isinstance(edit, AddSpur) else None
+        if not isinstance(edit, AddSpur) or spur is None:
+            out.append(f)
+            continue
+        tries = [replace(edit, end_openings=(edit.side.turned(turn),)) for turn in (0, 1, -1)]
+
+        def fit_of_edit(e: AddSpur, spur: Fit = spur) -> Fit | None:
+            try:
+                new_map = edited_map(spur.pomdp.topomap, [AddOpening(e.new_node, e.end_openings[0])])
+            except MapError:
+                return None
+            bounds, params = carry_over(spur.pomdp, spur.params, new_map, settings)
+            return fit_map(new_map, bounds, params, traces, settings, s.iterations)
+
+        scored = [(e, g) for e, g in zip(tries, map_threads(fit_of_edit, tries, workers), strict=True) if g is not None]
+        best = max(scored, key=lambda eg: eg[1].score, default=None)
+        gain = -math.inf if best is None else (best[1].score - spur.score) * BITS
+        if best is None or gain < _SPUR_END_BITS:
+            out.append(f)
+            continue
+        enriched, fit = best
+        fit_of[enriched] = fit
+        out.append(replace(
+            f, evidence_bits=f.evidence_bits + gain, edit=enriched, suggestion=enriched.describe(),
+            detail=f"{f.detail} ({gain:.0f} bits of them for the opening {enriched.end_openings[0].name} at its end)",
+        ))
+    return out
+
+
 def _distinct(findings: Sequence[Finding]) -> list[Finding]:
     """Strongest first; a finding whose sites a stronger one already explains is dropped."""
     out: list[Finding] = []
@@ -735,6 +783,7 @@ def check_map(
     findings = _given_stronger(
         [f for f in ranked if f.evidence_bits >= needs_bits(f.kind, s.threshold_bits)], fit_of, base, traces, settings, s,
     )
+    findings = _with_spur_ends(findings, fit_of, traces, settings, s, workers)
 
     _, rate, _ = wall_openings(base)
     fit_test = definite_test(base.pomdp, base.params, traces, s.mismatch_samples, settings.seed, workers)
@@ -759,14 +808,3 @@ def check_map(
         seconds=time.perf_counter() - started,
     )
 
-
-def with_threshold(result: CheckResult, threshold_bits: float | None) -> CheckResult:
-    """The same check with another threshold (None: each kind's calibrated one; the
-    candidates are kept)."""
-    if any(f.kind == "map_mismatch" for f in result.findings):
-        return result
-    return replace(
-        result,
-        findings=tuple(f for f in result.candidates if f.evidence_bits >= needs_bits(f.kind, threshold_bits)),
-        threshold_bits=threshold_bits,
-    )

@@ -84,7 +84,28 @@ def test_unmapped_passage(traces) -> None:
     check = _check(_broken(drop_spur), traces)
     top = check.findings[0]
     assert (top.kind, top.place, top.heading) == ("unmapped_passage", "B", "S")
-    assert isinstance(top.edit, AddSpur)
+    assert top.edit == AddSpur("B", Heading.S, "BS", "bs"), top.edit  # S is a dead end
+
+
+@pytest.mark.parametrize("door", ["W", "E"])
+def test_a_new_spur_gets_the_door_at_its_end(door: str) -> None:
+    """The spur left off the map ends in a door (on its right, or its left): the
+    suggested spur has it, so that `--fix` does not leave a dead end the next check finds
+    walled. (A door ahead is found the same way where the map has another door ahead to
+    learn its sensor model from, as the hallway's fire door; this building has none.)"""
+    with_door = _broken(lambda s: s["nodes"].__setitem__("S", {"openings": [door]}))
+    rng = np.random.default_rng(SEED)
+    traces = [s.trace for s in sample_traces(_map(with_door), TRUTH, rng, n_traces=2, coverage=4)]
+
+    def drop_spur(spec: dict) -> None:
+        del spec["corridors"]["bs"], spec["nodes"]["S"]
+
+    check = _check(_broken(drop_spur), traces)
+    top = check.findings[0]
+    assert top.edit == AddSpur("B", Heading.S, "BS", "bs", (Heading[door],)), top.edit
+    assert f"with an opening {door} at its end" in top.suggestion
+    fixed = edited_map(_map(_broken(drop_spur)), [top.edit])
+    assert fixed.nodes["BS"].openings == frozenset({Heading[door]})
 
 
 def test_the_shortlist_scores_a_new_spur_with_its_corridor() -> None:
@@ -219,6 +240,26 @@ def test_check_command_finds_what_learn_found(learned_run) -> None:
         (c.kind, c.place, c.heading, round(c.evidence_bits, 6)) for c in outcome.check.candidates
     ]
     assert again.mismatch_bits == pytest.approx(outcome.check.mismatch_bits, abs=1e-6)  # the seed's samples
+
+
+def test_check_command_learns_with_the_length_settings_of_the_run(learned_run, tmp_path: Path) -> None:
+    """`--min-m` and `--max-m` of the learn (how short a new corridor starts, how far a
+    dropped bound grows) are recorded in `runs` and given to `growbw check RUN`."""
+    import pyarrow as pa
+
+    from pipeline.results.export import load_model_json
+    from stages.check import _run_settings
+
+    root, _, _ = learned_run
+    run = pq.read_table(root / "out" / "runs.parquet")
+    assert run.column("min_m").to_pylist() == [SETTINGS.min_m] and run.column("max_m").to_pylist() == [None]
+    pomdp = load_model_json(root / "out" / "model.json").pomdp
+    for name, value in (("min_m", 3), ("max_m", 17)):
+        run = run.set_column(run.schema.get_field_index(name), name, pa.array([value], pa.int64()))
+    pq.write_table(run, tmp_path / "runs.parquet")
+    settings, work = _run_settings(tmp_path, pomdp)
+    assert (settings.min_m, settings.max_m, settings.seed, settings.grow.q) == (3, 17, SEED, pomdp.q)
+    assert work == run.column("e_step_work")[0].as_py()
 
 
 def test_check_command_exit_codes_and_fix(learned_run, tmp_path: Path) -> None:
