@@ -158,8 +158,9 @@ def write_table(table: pa.Table, path: Path, row_group_size: int | None = None) 
 
 
 def read_table(name: str, path: Path) -> pa.Table:
-    """Read a Parquet table and check it has table `name`'s columns (extra ones are kept);
-    a `TableError` naming the file if it cannot."""
+    """Read a Parquet table and check it has table `name`'s columns (extra ones are kept;
+    a nullable one it lacks reads as nulls: a table written before that column was
+    added); a `TableError` naming the file if it cannot."""
     try:
         table = pq.read_table(path)
     except FileNotFoundError:
@@ -167,10 +168,13 @@ def read_table(name: str, path: Path) -> pa.Table:
     except (OSError, pa.ArrowException) as err:
         raise TableError(f"{path}: not a readable {name} table ({' '.join(str(err).split())})") from err
     schema = table_schema(name)
-    missing = [n for n in schema.names if n not in table.column_names]
-    if missing:
-        msg = f"{path}: not a {name} table: missing column(s) {', '.join(missing)}"
+    missing = [f for f in schema if f.name not in table.column_names]
+    required = [f.name for f in missing if not f.nullable]
+    if required:
+        msg = f"{path}: not a {name} table: missing column(s) {', '.join(required)}"
         raise TableError(msg)
+    for f in missing:
+        table = table.append_column(f, pa.nulls(table.num_rows, f.type))
     return table
 
 

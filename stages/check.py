@@ -81,19 +81,24 @@ def run_reports(run_dir: Path) -> list[Path]:
     return sorted(found)
 
 
-def _settings_of(pomdp: Pomdp, seed: int = 0) -> LearnSettings:
-    return LearnSettings(grow=GrowSettings(q=pomdp.q), corridor_model=CorridorModel(pomdp.corridor_model), seed=seed)
+def _settings_of(pomdp: Pomdp, seed: int = 0, min_m: int | None = None, max_m: int | None = None) -> LearnSettings:
+    """The learn settings a check of `pomdp` needs: its Q and corridor model, the run's
+    seed, and the bounds its learn gave groups the map leaves open (`--min-m`, `--max-m`:
+    how short a new corridor starts, how far a dropped bound may grow)."""
+    return LearnSettings(
+        grow=GrowSettings(q=pomdp.q), corridor_model=CorridorModel(pomdp.corridor_model), seed=seed,
+        min_m=LearnSettings.min_m if min_m is None else min_m, max_m=max_m,
+    )
 
 
-def _run_record(run_dir: Path) -> tuple[int, float | None]:
-    """The run's seed and its learning's E-step work (None where not recorded), from
-    `runs.parquet`; seed 0 and None without it."""
+def _run_settings(run_dir: Path, pomdp: Pomdp) -> tuple[LearnSettings, float | None]:
+    """The run's settings as its check needs them (`_settings_of`) and its learning's
+    E-step work (None where not recorded), from `runs.parquet`; the defaults without it."""
     path = run_dir / "runs.parquet"
-    if not path.exists():
-        return 0, None
-    row = (read_table("runs", path).to_pylist() or [{}])[0]
+    row = (read_table("runs", path).to_pylist() or [{}])[0] if path.exists() else {}
     work = row.get("e_step_work")
-    return int(row.get("seed") or 0), None if work is None else float(work)
+    settings = _settings_of(pomdp, int(row.get("seed") or 0), row.get("min_m"), row.get("max_m"))
+    return settings, None if work is None else float(work)
 
 
 def check_learned(
@@ -131,11 +136,11 @@ def check_run(
             raise MapError(f"{map_path}: not the map run {run_id or run_dir} learned with: {differs}")
     logs = [t for path in run_reports(run_dir) for t in read_reports(path)]
     # as `learn` checked it: its seed, and its budget unless one is given
-    seed, work = _run_record(run_dir)
+    settings, work = _run_settings(run_dir, model.pomdp)
     check = check or CheckSettings()
     if check.budget_work is None:
         check = replace(check, budget_work=check_budget(work))
-    result = check_learned(model.pomdp, model.params, logs, run_dir, run_id, _settings_of(model.pomdp, seed), check)
+    result = check_learned(model.pomdp, model.params, logs, run_dir, run_id, settings, check)
     report_run(run_dir, None)
     fixed = None
     if fix is not None and result.findings:

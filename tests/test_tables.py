@@ -7,9 +7,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline.errors import ReportsError
+from pipeline.errors import ReportsError, TableError
 from pipeline.model.traces import NO_READING, Trace, traces_from_table, traces_to_table
-from pipeline.tables import make_table, table_names, table_schema, write_table
+from pipeline.tables import make_table, read_table, table_names, table_schema, write_table
 
 
 def test_every_table_has_a_documented_schema():
@@ -69,6 +69,16 @@ def test_a_trace_with_codes_the_kernels_cannot_index_is_refused(actions, reports
         Trace("bad", actions, reports)
     with pytest.raises(ValueError, match="times"):
         Trace("short", [0, 1], [[0, 0, 0]] * 2, t_ns=[5])
+
+
+def test_a_table_written_before_a_nullable_column_was_added_reads_it_as_nulls(tmp_path):
+    schema = table_schema("runs")
+    full = make_table("runs", {f.name: [None if f.nullable else "x" if pa.types.is_string(f.type) else 0] for f in schema})
+    old = full.drop_columns(["min_m", "max_m"])
+    back = read_table("runs", write_table(old, tmp_path / "runs.parquet"))
+    assert back.column("max_m").to_pylist() == [None] and back.schema.field("max_m").type == pa.int64()
+    with pytest.raises(TableError, match=r"runs\.parquet: not a runs table: missing column\(s\) seed"):
+        read_table("runs", write_table(full.drop_columns(["seed"]), tmp_path / "runs.parquet"))
 
 
 def test_reports_with_unknown_values_are_rejected():

@@ -167,6 +167,8 @@ def runs_table(result: LearnResult, info: RunInfo) -> pa.Table:
             "e_step": [result.rounds[-1].plan.mode],
             "seed": [info.seed],
             "e_step_work": [info.e_step_work],
+            "min_m": [result.settings.min_m],
+            "max_m": [result.settings.max_m],
         },
     )
 
