@@ -288,46 +288,66 @@ class _LocationTable:
     def add_cells(self, corridor: int, length_m: int, positions: range) -> int:
         """Append one cell per position of a chain; the location of the first."""
         first = len(self.node)
-        for position in positions:
-            self.node.append(-1)
-            self.corridor.append(corridor)
-            self.length_m.append(length_m)
-            self.position_m.append(position)
+        self.node.extend([-1] * len(positions))
+        self.corridor.extend([corridor] * len(positions))
+        self.length_m.extend([length_m] * len(positions))
+        self.position_m.extend(positions)
         return first
+
+
+_MOVE_FIELDS = len(_Move._fields)
+
+
+def _move_rows(src: np.ndarray, travel: np.ndarray, dst: np.ndarray, length: np.ndarray | int = -1,
+               fixed: np.ndarray | float = 1.0) -> np.ndarray:
+    """Moves as rows of `_Move`'s fields (no hazard, not leaving), shape (n, 7)."""
+    rows = np.empty((len(src), _MOVE_FIELDS))
+    rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4] = src, travel, dst, length, fixed
+    rows[:, 5], rows[:, 6] = -1, 0
+    return rows
 
 
 def _parallel_chains(
     ci: int, c: Corridor, b: LengthBounds, param: int, q: float, ends: tuple[int, int],
     table: _LocationTable,
-) -> list[_Move]:
+) -> np.ndarray:
     """One chain per length l, of l - 1 cells between the shared end nodes `ends`; forward
-    out of an end branches into chain l with the length parameter `param + l - lmin`."""
-    lengths = range(b.lmin, b.lmax + 1)
-    chain_start = {length: table.add_cells(ci, length, range(1, length)) for length in lengths}
-
-    def cell(length: int, position: int) -> int:
-        """Location of a chain position; positions 0 and `length` are the end nodes."""
-        if position == 0:
-            return ends[0]
-        if position == length:
-            return ends[1]
-        return chain_start[length] + position - 1
-
-    moves = []
-    directions = ((int(c.heading), +1), (int(c.heading.opposite), -1))  # plain ints: the moves become an array
-    for end, (travel, step) in zip(ends, directions, strict=True):
-        for k, length in enumerate(lengths):
-            first = cell(length, 1 if step > 0 else length - 1)
-            moves.append(_Move(end, travel, first, length=param + k))
-    for length in lengths:
-        loops = b.open_ended and length == b.lmax
-        for position in range(1, length):
-            here = cell(length, position)
-            for travel, step in directions:
-                ahead = cell(length, position + step)
-                move = _Move(here, travel, ahead)
-                moves += _looping(move, q) if loops and position == looping_cell(length) else [move]
-    return moves
+    out of an end branches into chain l with the length parameter `param + l - lmin`.
+    The moves as `_move_rows`, in the order: out of each end into every chain, then
+    each chain's cells, position by position, both ways (a looping cell's stay first)."""
+    lengths = np.arange(b.lmin, b.lmax + 1)
+    chain_start = {int(length): table.add_cells(ci, int(length), range(1, int(length))) for length in lengths}
+    ahead, back = int(c.heading), int(c.heading.opposite)
+    starts = np.array([chain_start[int(length)] for length in lengths])
+    # out of `from` into position 1 of each chain (the `to` node for a 1 m chain), and out
+    # of `to` into position l - 1 (the `from` node for a 1 m chain)
+    into_first = np.where(lengths == 1, ends[1], starts)
+    into_last = np.where(lengths == 1, ends[0], starts + lengths - 2)
+    params = param + np.arange(len(lengths))
+    blocks = [
+        _move_rows(np.full(len(lengths), ends[0]), np.full(len(lengths), ahead), into_first, params),
+        _move_rows(np.full(len(lengths), ends[1]), np.full(len(lengths), back), into_last, params),
+    ]
+    # every chain's cells, chain by chain, position by position, both ways
+    cells = np.maximum(lengths - 1, 0)
+    chain = np.repeat(np.arange(len(lengths)), cells)
+    position = np.arange(len(chain)) - np.repeat(np.cumsum(cells) - cells, cells) + 1
+    length = lengths[chain]
+    here = starts[chain] + position - 1
+    src = np.repeat(here, 2)
+    travel = np.tile([ahead, back], len(here))
+    dst = np.stack([np.where(position + 1 == length, ends[1], here + 1),
+                    np.where(position == 1, ends[0], here - 1)], axis=1).ravel()
+    if b.open_ended and b.lmax >= 2:  # the longest chain's looping cell: stay with Q, else move on
+        k = 2 * (len(chain) - (b.lmax - 1) + looping_cell(b.lmax) - 1)
+        fixed = np.ones(len(src))
+        fixed[k : k + 2] = 1.0 - q
+        stays = _move_rows(src[k : k + 2], travel[k : k + 2], src[k : k + 2], fixed=q)
+        moves = _move_rows(src, travel, dst, fixed=fixed)
+        blocks += [moves[:k], stays[:1], moves[k : k + 1], stays[1:], moves[k + 1 :]]
+    else:
+        blocks.append(_move_rows(src, travel, dst))
+    return np.concatenate(blocks)
 
 
 def _linear_chain(
@@ -446,11 +466,12 @@ def compile_pomdp(
     # Locations: nodes first, then every corridor's cells, 1 m apart; forward moves.
     table = _LocationTable.of_nodes(len(node_index))
     chains = _linear_chain if corridor_model == "linear" else _parallel_chains
-    moves: list[_Move] = []
+    blocks: list[np.ndarray] = []
     for ci, (name, c) in enumerate(topomap.corridors.items()):
         g = topomap.group_of(name).name
         ends = (node_index[c.start], node_index[c.end])
-        moves += chains(ci, c, bounds[g], length_offset[g], q, ends, table)
+        moves = chains(ci, c, bounds[g], length_offset[g], q, ends, table)
+        blocks.append(moves if isinstance(moves, np.ndarray) else np.array(moves, dtype=np.float64).reshape(-1, _MOVE_FIELDS))
     n_loc = len(table.node)
     loc_corridor = np.asarray(table.corridor)
 
@@ -481,7 +502,7 @@ def compile_pomdp(
             (action, src, dst, act, none, np.ones(len(src)), none, np.zeros(len(src), dtype=bool))
         )
 
-    m = np.array(moves, dtype=np.float64).reshape(-1, len(_Move._fields))
+    m = np.concatenate(blocks) if blocks else np.empty((0, _MOVE_FIELDS))
     m_src, m_head, m_dst = m[:, 0].astype(np.int64), m[:, 1].astype(np.int64), m[:, 2].astype(np.int64)
     m_len, m_fixed = m[:, 3].astype(np.int64), m[:, 4]
     m_hazard, m_leave = m[:, 5].astype(np.int64), m[:, 6].astype(bool)
