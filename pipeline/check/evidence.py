@@ -21,7 +21,8 @@ import numpy as np
 from pipeline.learn.baum_welch import baum_welch
 from pipeline.learn.estep import EStepPlan, plan_e_step
 from pipeline.learn.ranges import make_priors, regrid_lengths
-from pipeline.learn.inference import ModelArrays, forward_blocks
+from pipeline.learn.inference import ModelArrays, forward_blocks, observation_table
+from pipeline.learn.kernels import forward_log_likelihoods
 from pipeline.model.params import LengthBounds, ModelParams, uniform_lengths
 from pipeline.model.pomdp import Pomdp, compile_pomdp
 from pipeline.model.topomap import TopoMap
@@ -37,6 +38,8 @@ __all__ = [
     "forward_score",
     "forward_scores",
     "map_threads",
+    "side_class_combo",
+    "side_class_scores",
     "with_side_classes",
 ]
 
@@ -159,9 +162,29 @@ def forward_scores(jobs: Sequence[tuple[ModelArrays, Sequence[Trace]]], workers:
     return map_threads(lambda job: forward_score(*job), jobs, workers)
 
 
-def with_side_classes(pomdp: Pomdp, arrays: ModelArrays, changes: Mapping[tuple[int, int], int]) -> ModelArrays:
-    """The model's arrays with some nodes' sides of another class ((node index, side) ->
-    SensorClass): what an opening added or removed changes, transitions kept."""
+def side_class_scores(
+    arrays: ModelArrays, combos: Sequence[np.ndarray], traces: Sequence[Trace], block: int = 1024,
+) -> np.ndarray:
+    """`forward_score` of the model with each of `combos` as its states' true-class
+    triples (`with_side_classes(...).combo`), the K models filtered side by side in one
+    sweep of the shared transitions per step: the shortlist's openings, K times fewer
+    passes over the transitions (the same scores to rounding)."""
+    table = np.ascontiguousarray(np.stack(combos, axis=1), dtype=np.uint8)  # (S, K)
+    scores = np.zeros(table.shape[1])
+    for trace in traces:
+        belief = np.full(table.shape, 1.0 / arrays.n_states)
+        for t in range(0, len(trace), block):
+            lik = observation_table(arrays.sensor, arrays.combo_classes, trace.reports[t : t + block])
+            forward_log_likelihoods(
+                arrays.row_ptr, arrays.dst, arrays.values, arrays.n_states,
+                trace.actions[t : t + block], lik, table, belief, DROP_NATS, scores,
+            )
+    return scores
+
+
+def side_class_combo(pomdp: Pomdp, changes: Mapping[tuple[int, int], int]) -> np.ndarray:
+    """The states' true-class triples with some nodes' sides of another class ((node
+    index, side) -> SensorClass), shape (S,), uint8."""
     side_class = pomdp.locations.side_class.copy()
     for (node, side), cls in changes.items():
         side_class[node, side] = cls
@@ -171,5 +194,10 @@ def with_side_classes(pomdp: Pomdp, arrays: ModelArrays, changes: Mapping[tuple[
     front = side_class[loc, heading]
     left = side_class[loc, (heading + 3) % 4]
     right = side_class[loc, (heading + 1) % 4]
-    combo = (front * 9 + left * 3 + right).astype(np.uint8)
-    return arrays._replace(combo=combo)
+    return (front * 9 + left * 3 + right).astype(np.uint8)
+
+
+def with_side_classes(pomdp: Pomdp, arrays: ModelArrays, changes: Mapping[tuple[int, int], int]) -> ModelArrays:
+    """The model's arrays with some nodes' sides of another class (`side_class_combo`):
+    what an opening added or removed changes, transitions kept."""
+    return arrays._replace(combo=side_class_combo(pomdp, changes))

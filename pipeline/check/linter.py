@@ -51,6 +51,8 @@ from pipeline.check.evidence import (
     fit_map,
     forward_score,
     map_threads,
+    side_class_combo,
+    side_class_scores,
     with_side_classes,
 )
 from pipeline.check.findings import CheckResult, Finding
@@ -60,7 +62,7 @@ from pipeline.check.votes import Votes, collect_votes
 from pipeline.errors import MapError
 from pipeline.learn import grow_bw
 from pipeline.learn.estep import default_workers
-from pipeline.learn.inference import model_arrays
+from pipeline.learn.inference import ModelArrays, model_arrays
 from pipeline.model.params import (
     LengthBounds,
     ModelParams,
@@ -492,6 +494,35 @@ def _proxy_changes(topomap: TopoMap, edit: MapEdit) -> dict[tuple[int, int], int
     return None
 
 
+_SIDE_BATCH = 16
+"""Openings' models filtered side by side in one sweep of the transitions (4x fewer
+seconds a model than one by one, on the hospital's 7,000 states; more gains little)."""
+
+
+def _side_scores_within_reach(
+    ordered: Sequence[_Candidate], changes_of: dict[MapEdit, dict[tuple[int, int], int] | None], base: Fit,
+    arrays: ModelArrays, traces: Sequence[Trace], s: CheckSettings, work: Work, workers: int,
+) -> dict[MapEdit, float]:
+    """The forward scores of the openings' edits (`_proxy_changes`) that the shortlist's
+    budget will likely reach (every edit counted as one forward pass of the run's model),
+    computed side by side (`side_class_scores`) in batches over `workers` threads. The
+    shortlist still counts each edit's work as its own pass, so the edits it scores, and
+    their scores, are those of scoring them one by one."""
+    steps = sum(len(t) for t in traces)
+    done, reach = work.done, 0
+    for k, _ in enumerate(ordered):
+        if not (k < s.max_candidates or work.budget is None or done < 0.6 * work.budget):
+            break
+        done += base.pomdp.n_transitions * steps
+        reach = k + 1
+    edits = [c.edit for c in ordered[:reach] if changes_of[c.edit] is not None]
+    combos = {e: side_class_combo(base.pomdp, changes_of[e] or {}) for e in edits}
+    size = min(_SIDE_BATCH, max(1, -(-len(edits) // max(1, workers))))
+    batches = [edits[i : i + size] for i in range(0, len(edits), size)]
+    scored = map_threads(lambda batch: side_class_scores(arrays, [combos[e] for e in batch], traces), batches, workers)
+    return {e: float(x) for batch, scores in zip(batches, scored, strict=True) for e, x in zip(batch, scores, strict=True)}
+
+
 def _shortlist(
     candidates: Sequence[_Candidate], base: Fit, traces: Sequence[Trace], settings: LearnSettings,
     s: CheckSettings, work: Work, workers: int = 1,
@@ -509,11 +540,18 @@ def _shortlist(
     steps = sum(len(t) for t in traces)
     work.done += base.pomdp.n_transitions * steps
 
+    ordered = sorted(unique, key=lambda c: -c.votes)
+    changes_of = {c.edit: _proxy_changes(topomap, c.edit) for c in ordered}
+    side_scores = _side_scores_within_reach(ordered, changes_of, base, arrays, traces, s, work, workers)
+
     def proxy_gain(candidate: _Candidate) -> tuple[float | None, float]:
-        """The candidate's gain (None: no such map) and the work of scoring it."""
-        changes = _proxy_changes(topomap, candidate.edit)
+        """The candidate's gain (None: no such map) and the work of scoring it (a
+        forward pass, whether or not it was filtered side by side with others)."""
+        changes = changes_of[candidate.edit]
         if changes is not None:
-            score = forward_score(with_side_classes(base.pomdp, arrays, changes), traces)
+            score = side_scores.get(candidate.edit)
+            if score is None:
+                score = forward_score(with_side_classes(base.pomdp, arrays, changes), traces)
             transitions = base.pomdp.n_transitions
         else:
             try:
@@ -526,7 +564,6 @@ def _shortlist(
             transitions = pomdp.n_transitions
         return score - base_score - candidate.complexity_nats + 1e-3 * candidate.votes, float(transitions * steps)
 
-    ordered = sorted(unique, key=lambda c: -c.votes)
     scored = in_order(
         proxy_gain, ordered, workers, work, cost=lambda got: got[1],
         may_start=lambda k: k < s.max_candidates or work.within(0.6),

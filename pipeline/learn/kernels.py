@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["forward_pass", "backward_pass", "viterbi_pass"]
+__all__ = ["backward_pass", "forward_log_likelihoods", "forward_pass", "viterbi_pass"]
 
 
 @njit(cache=True, nogil=True, fastmath=False)
@@ -67,6 +67,75 @@ def forward_pass(
             cur[s] *= inv
         prev = cur
     return -1
+
+
+@njit(cache=True, nogil=True, fastmath=False)
+def forward_log_likelihoods(
+    row_ptr: np.ndarray,
+    dst: np.ndarray,
+    val: np.ndarray,
+    n_states: int,
+    actions: np.ndarray,
+    combo_lik: np.ndarray,
+    combos: np.ndarray,
+    belief: np.ndarray,
+    drop: float,
+    log_lik: np.ndarray,
+) -> None:
+    """The forward pass of K models that share their transitions and differ only in the
+    states' true-class triples (openings added or removed), side by side in one sweep of
+    the transitions: each transition is read once for all K.
+
+    combos: shape (S, K); belief: the K beliefs before the block, shape (S, K),
+    overwritten with those after it. Adds each step's log predictive probability to
+    log_lik (shape (K,)); a step model k cannot explain costs it `drop` and leaves it
+    unsure of the pose (a uniform belief), as `inference.resume_after`.
+    """
+    n_steps = actions.shape[0]
+    n_models = combos.shape[1]
+    cur = np.empty((n_states, n_models))
+    total = np.empty(n_models)
+    inv = np.empty(n_models)
+    uniform = 1.0 / n_states
+    for t in range(n_steps):
+        base = np.int64(actions[t]) * n_states
+        cur[:, :] = 0.0
+        for s in range(n_states):
+            row = belief[s]
+            live = False
+            for k in range(n_models):
+                if row[k] != 0.0:
+                    live = True
+                    break
+            if not live:
+                continue
+            for j in range(row_ptr[base + s], row_ptr[base + s + 1]):
+                out = cur[dst[j]]
+                v = val[j]
+                for k in range(n_models):
+                    out[k] += row[k] * v
+        lik = combo_lik[t]
+        total[:] = 0.0
+        for s in range(n_states):
+            out = cur[s]
+            c = combos[s]
+            for k in range(n_models):
+                x = out[k] * lik[c[k]]
+                out[k] = x
+                total[k] += x
+        for k in range(n_models):
+            if total[k] > 0.0:
+                log_lik[k] += np.log(total[k])
+                inv[k] = 1.0 / total[k]
+            else:
+                log_lik[k] -= drop
+                inv[k] = -1.0
+        for s in range(n_states):
+            out = cur[s]
+            row = belief[s]
+            for k in range(n_models):
+                row[k] = out[k] * inv[k] if inv[k] > 0.0 else uniform
+    return
 
 
 @njit(cache=True, nogil=True, fastmath=False)
