@@ -7,6 +7,7 @@ the candidate map that is scored and rewrites the user's file for `growbw check 
 
 from __future__ import annotations
 
+import difflib
 import io
 from collections.abc import MutableMapping, Sequence
 from dataclasses import dataclass
@@ -49,10 +50,13 @@ def _flow_seq(items: Sequence[Any]) -> CommentedSeq:
 
 
 def _node(spec: Spec, name: str) -> Spec:
-    """A node's entry, made a mapping if the person wrote `J1:` or `J1: {}`."""
+    """A node's entry, made a mapping if the person wrote `J1:`, and kept on one line
+    if they wrote `J1: {}`."""
     nodes = spec["nodes"]
     if not isinstance(nodes.get(name), MutableMapping):
         nodes[name] = _flow_map()
+    elif isinstance(nodes[name], CommentedMap) and not nodes[name]:
+        nodes[name].fa.set_flow_style()
     return nodes[name]
 
 
@@ -212,21 +216,48 @@ def edited_map(topomap: TopoMap, edits: Sequence[MapEdit]) -> TopoMap:
     return parse_map(spec, source=topomap.source, check_schema=False)
 
 
-def _round_trip() -> YAML:
+def _block_indents(text: str) -> tuple[int, int]:
+    """How a YAML file indents its block mappings and where it puts a block sequence's
+    dash under its key (`equal_length:` then `  - [a, b]`: offset 2; `- [a, b]`: 0), from
+    the first of each it has; (2, 0), ruamel's own, where it has none."""
+    mapping = offset = None
+    parent = None  # the indentation of the last `key:` line that opens a block
+    for line in text.splitlines():
+        stripped = line.lstrip(" ")
+        if not stripped or stripped.startswith("#"):
+            continue
+        indent = len(line) - len(stripped)
+        if parent is not None and indent > parent:
+            if stripped.startswith("- ") and offset is None:
+                offset = indent - parent
+            elif not stripped.startswith("-") and mapping is None:
+                mapping = indent - parent
+        opens = stripped.split("#", 1)[0].rstrip().endswith(":")
+        parent = indent if opens else None
+        if mapping is not None and offset is not None:
+            break
+    return mapping or 2, offset or 0
+
+
+def _round_trip(text: str = "") -> YAML:
+    """A comment-keeping YAML reader and writer that indents as `text` does."""
     yaml = YAML(typ="rt", pure=True)
     yaml.preserve_quotes = True
     yaml.width = 4096
+    mapping, offset = _block_indents(text)
+    yaml.indent(mapping=mapping, sequence=offset + 2, offset=offset)
     return yaml
 
 
 def write_fixed_map(source: Path, edits: Sequence[MapEdit], out: Path) -> TopoMap:
     """Apply the edits to the map file `source` keeping its comments and style, write it to
     `out` (atomically) and return the map it now is."""
-    yaml = _round_trip()
     try:
-        doc = yaml.load(source.read_text(encoding="utf-8"))
+        text = source.read_text(encoding="utf-8")
     except OSError as err:
         raise MapError(f"{source}: cannot read: {err}") from err
+    yaml = _round_trip(text)
+    doc = yaml.load(text)
     skipped = []
     for edit in edits:
         trial = yaml.load(_dump(yaml, doc))
@@ -237,10 +268,29 @@ def write_fixed_map(source: Path, edits: Sequence[MapEdit], out: Path) -> TopoMa
             skipped.append(edit)
             continue
         edit.apply(doc)
-    text = _dump(yaml, doc)
+    text = _as_written(text, _dump(yaml, yaml.load(text)), _dump(yaml, doc))
     fixed = parse_map(_plain(yaml.load(text)), source=str(out))
     atomic_write_text(out, text)
     return fixed
+
+
+def _as_written(source: str, unedited: str, edited: str) -> str:
+    """`edited` (the writer's text of the edited map) with every line the edits left alone
+    as the person wrote it in `source`: the writer normalises some things (the spaces that
+    align `c1:  {...}` under `c10: {...}`), which a fix must not touch. `unedited` is the
+    writer's text of the map as it was, so the lines it shares with `edited` are the ones
+    no edit changed; a line of it that the writer normalised maps to the source line it
+    replaced."""
+    src, before, after = source.splitlines(keepends=True), unedited.splitlines(keepends=True), edited.splitlines(keepends=True)
+    written: dict[int, str] = {}
+    for tag, i1, i2, j1, j2 in difflib.SequenceMatcher(None, before, src, autojunk=False).get_opcodes():
+        if tag == "equal" or (tag == "replace" and i2 - i1 == j2 - j1):
+            written.update(zip(range(i1, i2), src[j1:j2], strict=True))
+    out: list[str] = []
+    for tag, i1, i2, j1, j2 in difflib.SequenceMatcher(None, before, after, autojunk=False).get_opcodes():
+        out += [written.get(i, before[i]) for i in range(i1, i2)] if tag == "equal" else after[j1:j2]
+    text = "".join(out)
+    return text if text.endswith("\n") or not text else text + "\n"
 
 
 def _dump(yaml: YAML, doc: Any) -> str:

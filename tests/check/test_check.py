@@ -273,6 +273,25 @@ def test_check_command_exit_codes_and_fix(learned_run, tmp_path: Path) -> None:
     assert load_map(fixed).nodes["B"].openings == frozenset({Heading.N})
 
 
+@pytest.mark.parametrize(("mapping", "dash"), [(2, 2), (4, 0), (3, 3)])
+def test_fix_keeps_the_indentation_of_the_map_as_written(tmp_path: Path, mapping: int, dash: int) -> None:
+    """`--fix` writes the lines it does not edit as they were: the file's own mapping
+    indentation, its dashes under their key or indented, its columns aligned."""
+    m, d = " " * mapping, " " * dash
+    text = (
+        "# a building\nname: test\nnodes:\n"
+        f"{m}A: {{}}\n{m}B: {{openings: [N]}}\n{m}C: {{}}\n{m}D:\n{m}{m}openings:\n{m}{m}{d}- E\n{m}S: {{}}\n"
+        f"corridors:\n{m}ab:  {{from: A, to: B, heading: E}}  # aligned, and a comment\n{m}bc:  {{from: B, to: C, heading: E}}\n"
+        f"{m}cd: {{from: C, to: D, heading: N}}\n{m}bs: {{from: B, to: S, heading: S}}\n"
+        f"equal_length:\n{d}- [ab, bc]\n"
+    )
+    source, out = tmp_path / "map.yaml", tmp_path / "fixed.yaml"
+    source.write_text(text)
+    fixed = write_fixed_map(source, [AddOpening("C", Heading.S)], out)
+    assert fixed.nodes["C"].openings == frozenset({Heading.S})
+    assert out.read_text() == text.replace(f"{m}C: {{}}", f"{m}C: {{openings: [S]}}"), out.read_text()
+
+
 def test_fix_without_map_keeps_the_map_as_written(learned_run, tmp_path: Path) -> None:
     """The run keeps the map it learned with as the user wrote it, so `--fix` without
     `--map` keeps its comments too."""
