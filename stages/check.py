@@ -12,6 +12,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from pipeline.check import (
+    MapEdit,
     CheckResult,
     CheckSettings,
     check_map,
@@ -40,6 +41,8 @@ class CheckOutcome:
     run_id: str
     result: CheckResult
     fixed: Path | None = None
+    left_out: tuple[tuple[MapEdit, str], ...] = ()
+    """Suggested edits `--fix` left out of the fixed map, and why."""
 
 
 def same_map(a: TopoMap, b: TopoMap) -> str | None:
@@ -142,12 +145,7 @@ def check_run(
         check = replace(check, budget_work=check_budget(work))
     result = check_learned(model.pomdp, model.params, logs, run_dir, run_id, settings, check)
     report_run(run_dir, None)
-    fixed = None
-    if fix is not None and result.findings:
-        edits = [f.edit for f in result.findings if f.edit is not None]
-        write_fixed_map(source, edits, fix)
-        fixed = fix
-    elif fix is not None:
-        write_fixed_map(source, [], fix)
-        fixed = fix
-    return CheckOutcome(run_dir, run_id, result, fixed)
+    if fix is None:
+        return CheckOutcome(run_dir, run_id, result)
+    written = write_fixed_map(source, [f.edit for f in result.findings if f.edit is not None], fix)
+    return CheckOutcome(run_dir, run_id, result, fix, written.left_out)

@@ -455,6 +455,8 @@ def check(
     outcome = check_run(run_dir, map_path, fix, settings)
     register(catalog, run_dir)
     typer.echo(format_findings(outcome.result))
+    for edit, why in outcome.left_out:
+        typer.echo(f"left out of the fixed map: {edit.describe()} ({why})")
     if outcome.fixed is not None:
         typer.echo(f"fixed map -> {outcome.fixed}")
     raise typer.Exit(code=0 if outcome.result.fits else 1)

@@ -25,6 +25,7 @@ __all__ = [
     "AddOpening",
     "AddSpur",
     "DropSketch",
+    "FixedMap",
     "MapEdit",
     "RelaxBounds",
     "RemoveCorridor",
@@ -249,29 +250,38 @@ def _round_trip(text: str = "") -> YAML:
     return yaml
 
 
-def write_fixed_map(source: Path, edits: Sequence[MapEdit], out: Path) -> TopoMap:
+@dataclass(frozen=True)
+class FixedMap:
+    """The map `--fix` wrote, and the edits it left out with why (each would have made
+    the map invalid, with the edits before it applied)."""
+
+    topomap: TopoMap
+    left_out: tuple[tuple[MapEdit, str], ...] = ()
+
+
+def write_fixed_map(source: Path, edits: Sequence[MapEdit], out: Path) -> FixedMap:
     """Apply the edits to the map file `source` keeping its comments and style, write it to
-    `out` (atomically) and return the map it now is."""
+    `out` (atomically) and return the map it now is, with the edits left out."""
     try:
         text = source.read_text(encoding="utf-8")
     except OSError as err:
         raise MapError(f"{source}: cannot read: {err}") from err
     yaml = _round_trip(text)
     doc = yaml.load(text)
-    skipped = []
+    left_out: list[tuple[MapEdit, str]] = []
     for edit in edits:
         trial = yaml.load(_dump(yaml, doc))
         edit.apply(trial)
         try:
             parse_map(_plain(trial), source=str(out))
-        except MapError:
-            skipped.append(edit)
+        except MapError as err:
+            left_out.append((edit, str(err).removeprefix(f"{out}: ")))
             continue
         edit.apply(doc)
     text = _as_written(text, _dump(yaml, yaml.load(text)), _dump(yaml, doc))
     fixed = parse_map(_plain(yaml.load(text)), source=str(out))
     atomic_write_text(out, text)
-    return fixed
+    return FixedMap(fixed, tuple(left_out))
 
 
 def _as_written(source: str, unedited: str, edited: str) -> str:

@@ -192,10 +192,12 @@ def test_fix_keeps_comments(tmp_path: Path) -> None:
         "# my building\nname: test\nnodes:\n  A: {}   # west end\n  B: {}\ncorridors:\n"
         "  ab: {from: A, to: B, heading: E}   # the hall\n"
     )
-    fixed = write_fixed_map(source, [AddOpening("B", Heading.N)], tmp_path / "fixed.yaml")
+    written = write_fixed_map(source, [AddOpening("B", Heading.N), AddOpening("Z", Heading.S)], tmp_path / "fixed.yaml")
     text = (tmp_path / "fixed.yaml").read_text()
     assert "# my building" in text and "# west end" in text and "# the hall" in text
-    assert fixed.nodes["B"].openings == frozenset({Heading.N})
+    assert written.topomap.nodes["B"].openings == frozenset({Heading.N})
+    ((edit, why),) = written.left_out  # a node no corridor reaches: said, not written
+    assert edit == AddOpening("Z", Heading.S) and "Z" in why, written.left_out
     assert load_map(tmp_path / "fixed.yaml").nodes["B"].openings == frozenset({Heading.N})
 
 
@@ -287,7 +289,7 @@ def test_fix_keeps_the_indentation_of_the_map_as_written(tmp_path: Path, mapping
     )
     source, out = tmp_path / "map.yaml", tmp_path / "fixed.yaml"
     source.write_text(text)
-    fixed = write_fixed_map(source, [AddOpening("C", Heading.S)], out)
+    fixed = write_fixed_map(source, [AddOpening("C", Heading.S)], out).topomap
     assert fixed.nodes["C"].openings == frozenset({Heading.S})
     assert out.read_text() == text.replace(f"{m}C: {{}}", f"{m}C: {{openings: [S]}}"), out.read_text()
 
