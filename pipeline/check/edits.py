@@ -268,6 +268,7 @@ def write_fixed_map(source: Path, edits: Sequence[MapEdit], out: Path) -> FixedM
         raise MapError(f"{source}: cannot read: {err}") from err
     yaml = _round_trip(text)
     doc = yaml.load(text)
+    unedited = _dump(yaml, doc)
     left_out: list[tuple[MapEdit, str]] = []
     for edit in edits:
         trial = yaml.load(_dump(yaml, doc))
@@ -278,7 +279,7 @@ def write_fixed_map(source: Path, edits: Sequence[MapEdit], out: Path) -> FixedM
             left_out.append((edit, str(err).removeprefix(f"{out}: ")))
             continue
         edit.apply(doc)
-    text = _as_written(text, _dump(yaml, yaml.load(text)), _dump(yaml, doc))
+    text = _as_written(text, unedited, _dump(yaml, doc))
     fixed = parse_map(_plain(yaml.load(text)), source=str(out))
     atomic_write_text(out, text)
     return FixedMap(fixed, tuple(left_out))

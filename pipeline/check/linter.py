@@ -494,6 +494,12 @@ def _proxy_changes(topomap: TopoMap, edit: MapEdit) -> dict[tuple[int, int], int
     return None
 
 
+def _shortlisting(k: int, work: Work, s: CheckSettings) -> bool:
+    """Whether the shortlist forward-scores its k-th edit (most voted first): the first
+    `max_candidates` always, the rest until 60 % of the budget."""
+    return k < s.max_candidates or work.within(0.6)
+
+
 _SIDE_BATCH = 16
 """Openings' models filtered side by side in one sweep of the transitions (4x fewer
 seconds a model than one by one, on the hospital's 7,000 states; more gains little)."""
@@ -509,11 +515,11 @@ def _side_scores_within_reach(
     shortlist still counts each edit's work as its own pass, so the edits it scores, and
     their scores, are those of scoring them one by one."""
     steps = sum(len(t) for t in traces)
-    done, reach = work.done, 0
+    ahead, reach = Work(work.budget, work.done), 0
     for k, _ in enumerate(ordered):
-        if not (k < s.max_candidates or work.budget is None or done < 0.6 * work.budget):
+        if not _shortlisting(k, ahead, s):
             break
-        done += base.pomdp.n_transitions * steps
+        ahead.done += base.pomdp.n_transitions * steps
         reach = k + 1
     edits = [c.edit for c in ordered[:reach] if changes_of[c.edit] is not None]
     combos = {e: side_class_combo(base.pomdp, changes_of[e] or {}) for e in edits}
@@ -565,8 +571,7 @@ def _shortlist(
         return score - base_score - candidate.complexity_nats + 1e-3 * candidate.votes, float(transitions * steps)
 
     scored = in_order(
-        proxy_gain, ordered, workers, work, cost=lambda got: got[1],
-        may_start=lambda k: k < s.max_candidates or work.within(0.6),
+        proxy_gain, ordered, workers, work, cost=lambda got: got[1], may_start=lambda k: _shortlisting(k, work, s),
     )
     gains = sorted(((got[0], c) for c, got in scored if got[0] is not None), key=lambda g: -g[0])
     return [c for _, c in gains[: s.max_candidates]]
