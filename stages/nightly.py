@@ -23,9 +23,10 @@ from __future__ import annotations
 
 import contextlib
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import duckdb
@@ -33,14 +34,14 @@ import duckdb
 from pipeline.errors import GrowbwError, LogError
 from pipeline.fleet import ledger
 from pipeline.fleet.health import health_rows
-from pipeline.fleet.learner import learn_night
+from pipeline.fleet.learner import NightResult, learn_night
 from pipeline.fleet.ledger import FleetLog, catalog_lock, crash_point
-from pipeline.fleet.state import read_state
-from pipeline.fleet.tasks import Runner
-from pipeline.fleet.versions import night_traces, version_dir, write_version
+from pipeline.fleet.state import as_saved, read_state
+from pipeline.fleet.versions import night_traces, version_check, version_dir, write_version
 from pipeline.hashing import tree_files
 from pipeline.learn.grow_bw import LearnSettings
 from pipeline.model.topomap import TopoMap, load_map
+from pipeline.model.traces import Trace
 from pipeline.results.catalog import DEFAULT_CATALOG, BriefConnection, CatalogBusy, queue_runs, register_runs
 from pipeline.tables import read_table
 from stages.discretise import discretise_if_needed
@@ -128,13 +129,60 @@ def _prepare_logs(
         crash_point(f"prepared:{k}")
 
 
+Later = Callable[[], Any]
+"""A result to wait for: a task's on the cluster, or one computed here already."""
+
+
+def _later(client: Any, fn: Callable[..., Any], *args: Any) -> Later:
+    """`fn(*args)` as a task on `client`'s cluster, queued behind the E-step's tasks (the
+    night being learned waits for those); computed here where there is no cluster."""
+    if client is None:
+        value = fn(*args)
+        return lambda: value
+    return client.submit(fn, *args, pure=False, priority=-1).result
+
+
+@dataclass
+class _Learned:
+    """A night learned, its version not yet written: what writing it needs, and its map
+    check (`version_check`) to wait for."""
+
+    night: str
+    version: int
+    rows: list[tuple[str, str, str]]
+    robots: int
+    traces: list[Trace]
+    result: NightResult
+    health: list[dict]
+    map_issues: Later
+
+
 def _learn_nights(
     con: duckdb.DuckDBPyConnection, site: str, topomap: TopoMap, workspace: Path, settings: LearnSettings,
-    runner: Runner | None, outcome: NightlyOutcome, progress: Progress,
+    client: Any, outcome: NightlyOutcome, progress: Progress,
 ) -> None:
-    for night in ledger.ready_nights(con, site):
-        last, previous_dir = ledger.last_version(con, site)
-        before = read_state(previous_dir / "state.json") if previous_dir else None
+    """Learn every ready night in order, each from the last, and write and commit its
+    version. On a cluster a version's map check is a task beside the next nights'
+    learning (which needs only the version's state, `as_saved`), and the version is
+    written once its check is back: a run killed before then learns those nights again,
+    to the same numbers."""
+    runner = None
+    if client is not None:
+        from pipeline.fleet.cluster import DaskRunner  # noqa: PLC0415 (dask is slow to import)
+
+        runner = DaskRunner(client)
+    # versions learned but not yet written: as many as the cluster has cores, each one's
+    # check running there while the next nights are learned; a check with nothing to run
+    # beside it (a single night's) runs here, on all of this machine's cores
+    pending: deque[_Learned] = deque()
+    depth = 0 if client is None else sum(client.nthreads().values())
+    nights = ledger.ready_nights(con, site)
+    for k, night in enumerate(nights):
+        if pending:
+            last, before = pending[-1].version, as_saved(pending[-1].result.state)
+        else:
+            last, previous_dir = ledger.last_version(con, site)
+            before = read_state(previous_dir / "state.json") if previous_dir else None
         rows = ledger.night_logs(con, site, night)
         traces = night_traces([(r, p) for r, p, _ in rows], settings.bridge_steps)
         if not traces:
@@ -147,19 +195,37 @@ def _learn_nights(
             f"night {night}: version {version} learned from {result.steps} steps"
             + (f", {result.dropped} unexplained step(s) left out" if result.dropped else "")
         )
-        health = health_rows(site, version, night, result.counts, before)
-        target = write_version(
-            version_dir(workspace, site, version, night), site, version, night, result, health, settings,
-            traces=[t for robot_traces in traces.values() for t in robot_traces],
+        flat = [t for robot_traces in traces.values() for t in robot_traces]
+        there = client if pending or k < len(nights) - 1 else None
+        check_settings = settings if there is None else replace(settings, workers=1)  # a task a core
+        learned = _Learned(
+            night, version, rows, len(traces), flat, result, health_rows(site, version, night, result.counts, before),
+            _later(there, version_check, result, flat, check_settings, f"{site}/v{version}"),
         )
-        crash_point("written")
-        ledger.record_version(
-            con, site, version, night, target, [d for _, _, d in rows], len(traces), result.steps,
-            result.pomdp.n_states, result.seconds,
-        )
-        crash_point("committed")
-        outcome.versions.append((version, night, target))
-        outcome.health += health
+        pending.append(learned)
+        while len(pending) > depth:
+            _commit(con, site, workspace, settings, pending.popleft(), outcome)
+    while pending:
+        _commit(con, site, workspace, settings, pending.popleft(), outcome)
+
+
+def _commit(
+    con: duckdb.DuckDBPyConnection, site: str, workspace: Path, settings: LearnSettings, done: _Learned,
+    outcome: NightlyOutcome,
+) -> None:
+    """Write a learned night's version in place, once its map check is back, and record it."""
+    target = write_version(
+        version_dir(workspace, site, done.version, done.night), site, done.version, done.night, done.result,
+        done.health, settings, traces=done.traces, map_issues=done.map_issues(),
+    )
+    crash_point("written")
+    ledger.record_version(
+        con, site, done.version, done.night, target, [d for _, _, d in done.rows], done.robots, done.result.steps,
+        done.result.pomdp.n_states, done.result.seconds,
+    )
+    crash_point("committed")
+    outcome.versions.append((done.version, done.night, target))
+    outcome.health += done.health
 
 
 def nightly(
@@ -178,7 +244,7 @@ def nightly(
 ) -> NightlyOutcome:
     """Run the site's nightly batch over a fleet directory; `timings` (if given) gets the
     seconds of its phases: register, cluster (starting Dask), prepare (ingest and
-    discretise), learn."""
+    discretise), learn (the nights, their map checks and versions), report (pictures)."""
     timings = {} if timings is None else timings
     clock = time.perf_counter()
     say = progress or (lambda _: None)
@@ -204,17 +270,18 @@ def nightly(
             if ledger.pending_logs(con, site):
                 client = None
                 if distributed:
-                    from pipeline.fleet.cluster import DaskRunner, dask_client  # noqa: PLC0415
+                    from pipeline.fleet.cluster import dask_client  # noqa: PLC0415
 
                     client = stack.enter_context(dask_client(scheduler, workers, say))
                 timings["cluster"], clock = time.perf_counter() - clock, time.perf_counter()
                 _prepare_logs(con, site, workspace, client, outcome, say)
                 timings["prepare"], clock = time.perf_counter() - clock, time.perf_counter()
-                runner = DaskRunner(client) if client is not None else None
-                _learn_nights(con, site, topomap, workspace, settings, runner, outcome, say)
-                timings["learn"] = time.perf_counter() - clock
-        for _, _, directory in outcome.versions:
-            outcome.lengths.append(version_report(directory))
+                _learn_nights(con, site, topomap, workspace, settings, client, outcome, say)
+                timings["learn"], clock = time.perf_counter() - clock, time.perf_counter()
+                # each version's pictures, side by side on the cluster
+                reports = [_later(client, version_report, directory) for _, _, directory in outcome.versions]
+                outcome.lengths = [report() for report in reports]
+                timings["report"] = time.perf_counter() - clock
         if outcome.versions:
             try:
                 register_runs(catalog, [workspace / site], say=say)

@@ -15,7 +15,7 @@ import numpy as np
 from pipeline.model.params import LengthBounds, ModelParams, Priors
 from pipeline.tables import atomic_write_text
 
-__all__ = ["FleetParams", "FleetPriors", "FleetState", "read_state", "write_state"]
+__all__ = ["FleetParams", "FleetPriors", "FleetState", "as_saved", "read_state", "write_state"]
 
 
 @dataclass(frozen=True)
@@ -65,21 +65,32 @@ def _arrays(d: Mapping[str, np.ndarray]) -> dict[str, Any]:
     return {k: np.asarray(v, dtype=float).tolist() for k, v in d.items()}
 
 
-def write_state(path: Path, state: FleetState) -> Path:
-    """The state as JSON (small: a site's bounds, distributions and counts)."""
-    doc = {
+def _state_doc(state: FleetState) -> dict[str, Any]:
+    return {
         "q": state.q,
         "bounds": {g: [b.lmin, b.lmax, b.open_ended] for g, b in state.bounds.items()},
         "params": {k: _arrays(getattr(state.params, k)) for k in ("lengths", "sensor", "actuator")},
         "posterior": {k: _arrays(getattr(state.posterior, k)) for k in ("lengths", "sensor", "actuator")},
     }
-    atomic_write_text(path, json.dumps(doc) + "\n")
+
+
+def write_state(path: Path, state: FleetState) -> Path:
+    """The state as JSON (small: a site's bounds, distributions and counts)."""
+    atomic_write_text(path, json.dumps(_state_doc(state)) + "\n")
     return path
 
 
 def read_state(path: Path) -> FleetState:
-    doc = json.loads(Path(path).read_text())
+    return _state_of_doc(json.loads(Path(path).read_text()))
 
+
+def as_saved(state: FleetState) -> FleetState:
+    """The state as `read_state` would read it back once written: the next night learns
+    from the same numbers whether the last version was read from disk or is still in hand."""
+    return _state_of_doc(json.loads(json.dumps(_state_doc(state))))
+
+
+def _state_of_doc(doc: Mapping[str, Any]) -> FleetState:
     def arrays(d: Mapping[str, Any]) -> dict[str, np.ndarray]:
         return {k: np.asarray(v, dtype=float) for k, v in d.items()}
 

@@ -37,7 +37,7 @@ from pipeline.tables import (
     write_table,
 )
 
-__all__ = ["HEALTH_COLUMNS", "night_traces", "version_dir", "version_tables", "write_version"]
+__all__ = ["HEALTH_COLUMNS", "night_traces", "version_check", "version_dir", "version_tables", "write_version"]
 
 HEALTH_COLUMNS = (
     "site", "version", "night", "robot", "steps", "unexplained_steps", "sensor_moved", "actuator_moved",
@@ -89,13 +89,26 @@ def version_tables(
     }
 
 
+def version_check(result: NightResult, traces: Sequence[Trace], settings: LearnSettings, run_id: str) -> pa.Table:
+    """The map check of a night's version over the night's `traces` (a fleet whose building
+    changed should notice), given at most the night's learning work, as its `map_issues`
+    table. Its findings do not depend on `settings.workers` (`pipeline.check.budget`), so
+    it may run wherever a core is free, beside the next night's learning."""
+    site_model = result.state.params.site_model(sorted(result.counts))
+    steps = sum(len(t) for t in traces)
+    budget = check_budget(learning_work(transition_iterations(result.rounds), steps))
+    check = check_map(result.pomdp, site_model, traces, settings, CheckSettings(budget_work=budget))
+    return map_issues_table(check, run_id)
+
+
 def write_version(
     target: Path, site: str, version: int, night: str, result: NightResult,
     health: Sequence[Mapping[str, Any]], settings: LearnSettings, traces: Sequence[Trace] = (),
+    map_issues: pa.Table | None = None,
 ) -> Path:
-    """The version's directory, built beside `target` and renamed into place; with the
-    night's `traces`, the map check of the version too (a fleet whose building changed
-    should notice), given at most the night's learning work."""
+    """The version's directory, built beside `target` and renamed into place, with its
+    `map_issues` (`version_check`) where given; the lengths finer than a metre measured
+    over the night's `traces`."""
     scratch = temporary_dir_beside(target)
     try:
         built = scratch / target.name
@@ -105,11 +118,8 @@ def write_version(
         for name, table in version_tables(site, version, night, result, site_model, health, settings, traces).items():
             write_table(table, built / f"{name}.parquet")
         write_model_json(built / "model.json", result.pomdp, site_model)
-        if traces:
-            steps = sum(len(t) for t in traces)
-            budget = check_budget(learning_work(transition_iterations(result.rounds), steps))
-            check = check_map(result.pomdp, site_model, traces, settings, CheckSettings(budget_work=budget))
-            write_table(map_issues_table(check, f"{site}/v{version}"), built / "map_issues.parquet")
+        if map_issues is not None:
+            write_table(map_issues, built / "map_issues.parquet")
         write_stamp(built, f"{site}/v{version}")  # a version is a run: complete once renamed in place
         atomic_replace(built, target, scratch)
     finally:

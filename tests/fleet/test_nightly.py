@@ -67,7 +67,7 @@ def state(tmp: Path) -> dict:
     tables = {}
     for d in sorted((tmp / "ws" / "k96" / "versions").iterdir()):
         if not d.name.startswith("."):
-            tables[d.name] = pq.read_table(d / "corridor_lengths.parquet").to_pylist()
+            tables[d.name] = {name: pq.read_table(d / f"{name}.parquet").to_pylist() for name in ("corridor_lengths", "map_issues")}
     return {"logs": logs, "versions": versions, "tables": tables}
 
 
