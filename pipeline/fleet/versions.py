@@ -91,9 +91,11 @@ def version_tables(
 
 def version_check(result: NightResult, traces: Sequence[Trace], settings: LearnSettings, run_id: str) -> pa.Table:
     """The map check of a night's version over the night's `traces` (a fleet whose building
-    changed should notice), given at most the night's learning work, as its `map_issues`
-    table. Its findings do not depend on `settings.workers` (`pipeline.check.budget`), so
-    it may run wherever a core is free, beside the next night's learning."""
+    changed should notice), as its `map_issues` table: given the night's learning work, at
+    least the check's floor (`check_budget`: without it, a night's warm-started learning
+    is too little work to find a re-headed corridor, measured on the hospital's fleet). Its
+    findings do not depend on `settings.workers` (`pipeline.check.budget`), so it may run
+    wherever a core is free, beside the next night's learning."""
     site_model = result.state.params.site_model(sorted(result.counts))
     steps = sum(len(t) for t in traces)
     budget = check_budget(learning_work(transition_iterations(result.rounds), steps))
