@@ -129,11 +129,11 @@ def _prepare_logs(
         crash_point(f"prepared:{k}")
 
 
-Later = Callable[[], Any]
+_Later = Callable[[], Any]
 """A result to wait for: a task's on the cluster, or one computed here already."""
 
 
-def _later(client: Any, fn: Callable[..., Any], *args: Any) -> Later:
+def _later(client: Any, fn: Callable[..., Any], *args: Any) -> _Later:
     """`fn(*args)` as a task on `client`'s cluster, queued behind the E-step's tasks (the
     night being learned waits for those); computed here where there is no cluster."""
     if client is None:
@@ -154,7 +154,7 @@ class _Learned:
     traces: list[Trace]
     result: NightResult
     health: list[dict]
-    map_issues: Later
+    map_issues: _Later
 
 
 def _learn_nights(
