@@ -160,12 +160,12 @@ class _Learned:
 def _learn_nights(
     con: duckdb.DuckDBPyConnection, site: str, topomap: TopoMap, workspace: Path, settings: LearnSettings,
     client: Any, outcome: NightlyOutcome, progress: Progress,
-) -> None:
+) -> list[_Later]:
     """Learn every ready night in order, each from the last, and write and commit its
-    version. On a cluster a version's map check is a task beside the next nights'
-    learning (which needs only the version's state, `as_saved`), and the version is
-    written once its check is back: a run killed before then learns those nights again,
-    to the same numbers."""
+    version; each version's report, to wait for. On a cluster a version's map check is a
+    task beside the next nights' learning (which needs only the version's state,
+    `as_saved`), and the version is written once its check is back (a run killed before
+    then learns those nights again, to the same numbers); its report is a task too."""
     runner = None
     if client is not None:
         from pipeline.fleet.cluster import DaskRunner  # noqa: PLC0415 (dask is slow to import)
@@ -177,6 +177,7 @@ def _learn_nights(
     pending: deque[_Learned] = deque()
     depth = 0 if client is None else sum(client.nthreads().values())
     nights = ledger.ready_nights(con, site)
+    reports: list[_Later] = []
     for k, night in enumerate(nights):
         if pending:
             last, before = pending[-1].version, as_saved(pending[-1].result.state)
@@ -204,16 +205,18 @@ def _learn_nights(
         )
         pending.append(learned)
         while len(pending) > depth:
-            _commit(con, site, workspace, settings, pending.popleft(), outcome)
+            reports.append(_commit(con, site, workspace, settings, pending.popleft(), outcome, client))
     while pending:
-        _commit(con, site, workspace, settings, pending.popleft(), outcome)
+        reports.append(_commit(con, site, workspace, settings, pending.popleft(), outcome, client))
+    return reports
 
 
 def _commit(
     con: duckdb.DuckDBPyConnection, site: str, workspace: Path, settings: LearnSettings, done: _Learned,
-    outcome: NightlyOutcome,
-) -> None:
-    """Write a learned night's version in place, once its map check is back, and record it."""
+    outcome: NightlyOutcome, client: Any,
+) -> _Later:
+    """Write a learned night's version in place, once its map check is back, and record
+    it; its report (`version_report`), to wait for."""
     target = write_version(
         version_dir(workspace, site, done.version, done.night), site, done.version, done.night, done.result,
         done.health, settings, traces=done.traces, map_issues=done.map_issues(),
@@ -226,6 +229,7 @@ def _commit(
     crash_point("committed")
     outcome.versions.append((done.version, done.night, target))
     outcome.health += done.health
+    return _later(client, version_report, target)
 
 
 def nightly(
@@ -244,7 +248,8 @@ def nightly(
 ) -> NightlyOutcome:
     """Run the site's nightly batch over a fleet directory; `timings` (if given) gets the
     seconds of its phases: register, cluster (starting Dask), prepare (ingest and
-    discretise), learn (the nights, their map checks and versions), report (pictures)."""
+    discretise), learn (the nights, their map checks and versions; without a cluster their
+    reports too), report (the reports still running on the cluster)."""
     timings = {} if timings is None else timings
     clock = time.perf_counter()
     say = progress or (lambda _: None)
@@ -276,10 +281,8 @@ def nightly(
                 timings["cluster"], clock = time.perf_counter() - clock, time.perf_counter()
                 _prepare_logs(con, site, workspace, client, outcome, say)
                 timings["prepare"], clock = time.perf_counter() - clock, time.perf_counter()
-                _learn_nights(con, site, topomap, workspace, settings, client, outcome, say)
+                reports = _learn_nights(con, site, topomap, workspace, settings, client, outcome, say)
                 timings["learn"], clock = time.perf_counter() - clock, time.perf_counter()
-                # each version's pictures, side by side on the cluster
-                reports = [_later(client, version_report, directory) for _, _, directory in outcome.versions]
                 outcome.lengths = [report() for report in reports]
                 timings["report"] = time.perf_counter() - clock
         if outcome.versions:
