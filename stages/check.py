@@ -128,6 +128,11 @@ def check_run(
 
     if not run_dir.is_dir() or not (run_dir / "model.json").exists():
         raise GrowbwError(f"{run_dir}: not a learned run (no model.json; run growbw learn first)")
+    if (run_dir / "state.json").exists() and not (run_dir / "usage.parquet").exists():
+        raise GrowbwError(
+            f"{run_dir}: a nightly model version, not a run of growbw learn: the nightly checked its map "
+            "already, and its findings are in its map_issues.parquet (the catalog's map_issues view)"
+        )
     model = load_model_json(run_dir / "model.json")
     stamp = run_dir / "run_id"
     run_id = stamp.read_text().strip() if stamp.exists() else ""

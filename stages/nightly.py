@@ -31,6 +31,7 @@ from pathlib import Path
 
 import duckdb
 
+from pipeline.check import check_summary
 from pipeline.errors import GrowbwError, LogError
 from pipeline.fleet import ledger
 from pipeline.fleet.health import health_rows
@@ -84,6 +85,8 @@ class NightlyOutcome:
     failed: list[str] = field(default_factory=list)
     versions: list[tuple[int, str, Path]] = field(default_factory=list)
     health: list[dict] = field(default_factory=list)
+    checks: list[str] = field(default_factory=list)
+    """Per new version: its map check in a line (its findings: the version's `map_issues`)."""
     lengths: list[str] = field(default_factory=list)
     """Per new version: its learned lengths and where its report is."""
 
@@ -96,6 +99,7 @@ class NightlyOutcome:
         lines += [f"failed: {e}" for e in self.failed]
         for k, (v, night, d) in enumerate(self.versions):
             lines.append(f"version {v} (night {night}) -> {d}")
+            lines += [f"  {line}" for line in self.checks[k:k + 1]]
             lines += self.lengths[k:k + 1]
         lines += [
             f"health: robot {h['robot']} on night {h['night']}: sensor model {h['sensor_from_fleet']:.2f} from the fleet's"
@@ -154,7 +158,7 @@ class _Learned:
     traces: list[Trace]
     result: NightResult
     health: list[dict]
-    map_issues: _Later
+    check: _Later
 
 
 def _learn_nights(
@@ -201,7 +205,7 @@ def _learn_nights(
         check_settings = settings if there is None else replace(settings, workers=1)  # a task a core
         learned = _Learned(
             night, version, rows, len(traces), flat, result, health_rows(site, version, night, result.counts, before),
-            _later(there, version_check, result, flat, check_settings, f"{site}/v{version}"),
+            _later(there, version_check, result, flat, check_settings),
         )
         pending.append(learned)
         while len(pending) > depth:
@@ -217,9 +221,10 @@ def _commit(
 ) -> _Later:
     """Write a learned night's version in place, once its map check is back, and record
     it; its report (`version_report`), to wait for."""
+    check = done.check()
     target = write_version(
         version_dir(workspace, site, done.version, done.night), site, done.version, done.night, done.result,
-        done.health, settings, traces=done.traces, map_issues=done.map_issues(),
+        done.health, settings, traces=done.traces, check=check,
     )
     crash_point("written")
     ledger.record_version(
@@ -228,6 +233,7 @@ def _commit(
     )
     crash_point("committed")
     outcome.versions.append((done.version, done.night, target))
+    outcome.checks.append(check_summary(check))
     outcome.health += done.health
     return _later(client, version_report, target)
 

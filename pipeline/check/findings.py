@@ -11,7 +11,7 @@ from pipeline.check.edits import MapEdit
 from pipeline.check.thresholds import describe_threshold
 from pipeline.tables import make_table
 
-__all__ = ["KINDS", "CheckResult", "Finding", "format_findings", "map_issues_table", "one_line"]
+__all__ = ["KINDS", "CheckResult", "Finding", "check_summary", "format_findings", "map_issues_table", "one_line"]
 
 KINDS = (
     "missing_opening", "extra_opening", "unmapped_passage", "wrong_heading", "length_conflict",
@@ -79,17 +79,22 @@ def map_issues_table(result: CheckResult, run_id: str) -> pa.Table:
     )
 
 
-def one_line(result: CheckResult, run_dir: object) -> str:
-    """`map check: 2 findings (strongest: missing_opening at W4 N, 38 bits): growbw check DIR`."""
+def check_summary(result: CheckResult) -> str:
+    """`map check: 2 findings (strongest: missing_opening at W4 N, 38 bits)`, or
+    `map check: the map fits the logs`."""
     if result.fits:
-        return f"map check: the map fits the logs (growbw check {run_dir})"
+        return "map check: the map fits the logs"
     top = result.findings[0]
     where = f" at {top.place}" + (f" {top.heading}" if top.heading else "") if top.place else ""
     n = len(result.findings)
-    return (
-        f"map check: {n} finding{'s' if n != 1 else ''} (strongest: {top.kind}{where}, "
-        f"{top.evidence_bits:.0f} bits): growbw check {run_dir}"
-    )
+    return f"map check: {n} finding{'s' if n != 1 else ''} (strongest: {top.kind}{where}, {top.evidence_bits:.0f} bits)"
+
+
+def one_line(result: CheckResult, run_dir: object) -> str:
+    """`map check: 2 findings (strongest: missing_opening at W4 N, 38 bits): growbw check DIR`."""
+    if result.fits:
+        return f"{check_summary(result)} (growbw check {run_dir})"
+    return f"{check_summary(result)}: growbw check {run_dir}"
 
 
 def format_findings(result: CheckResult, rows: Sequence[Finding] | None = None) -> str:

@@ -12,7 +12,7 @@ from typing import Any
 
 import pyarrow as pa
 
-from pipeline.check import CheckSettings, check_map, map_issues_table
+from pipeline.check import CheckResult, CheckSettings, check_map, map_issues_table
 from pipeline.check.budget import check_budget, learning_work
 from pipeline.fleet.learner import NightResult
 from pipeline.learn.grow_bw import transition_iterations
@@ -89,9 +89,9 @@ def version_tables(
     }
 
 
-def version_check(result: NightResult, traces: Sequence[Trace], settings: LearnSettings, run_id: str) -> pa.Table:
+def version_check(result: NightResult, traces: Sequence[Trace], settings: LearnSettings) -> CheckResult:
     """The map check of a night's version over the night's `traces` (a fleet whose building
-    changed should notice), as its `map_issues` table: given the night's learning work, at
+    changed should notice): given the night's learning work, at
     least the check's floor (`check_budget`: without it, a night's warm-started learning
     is too little work to find a re-headed corridor, measured on the hospital's fleet). Its
     findings do not depend on `settings.workers` (`pipeline.check.budget`), so it may run
@@ -99,18 +99,17 @@ def version_check(result: NightResult, traces: Sequence[Trace], settings: LearnS
     site_model = result.state.params.site_model(sorted(result.counts))
     steps = sum(len(t) for t in traces)
     budget = check_budget(learning_work(transition_iterations(result.rounds), steps))
-    check = check_map(result.pomdp, site_model, traces, settings, CheckSettings(budget_work=budget))
-    return map_issues_table(check, run_id)
+    return check_map(result.pomdp, site_model, traces, settings, CheckSettings(budget_work=budget))
 
 
 def write_version(
     target: Path, site: str, version: int, night: str, result: NightResult,
     health: Sequence[Mapping[str, Any]], settings: LearnSettings, traces: Sequence[Trace] = (),
-    map_issues: pa.Table | None = None,
+    check: CheckResult | None = None,
 ) -> Path:
     """The version's directory, built beside `target` and renamed into place, with its
-    `map_issues` (`version_check`) where given; the lengths finer than a metre measured
-    over the night's `traces`."""
+    map check's findings (`version_check`) where given; the lengths finer than a metre
+    measured over the night's `traces`."""
     scratch = temporary_dir_beside(target)
     try:
         built = scratch / target.name
@@ -120,8 +119,8 @@ def write_version(
         for name, table in version_tables(site, version, night, result, site_model, health, settings, traces).items():
             write_table(table, built / f"{name}.parquet")
         write_model_json(built / "model.json", result.pomdp, site_model)
-        if map_issues is not None:
-            write_table(map_issues, built / "map_issues.parquet")
+        if check is not None:
+            write_table(map_issues_table(check, f"{site}/v{version}"), built / "map_issues.parquet")
         write_stamp(built, f"{site}/v{version}")  # a version is a run: complete once renamed in place
         atomic_replace(built, target, scratch)
     finally:

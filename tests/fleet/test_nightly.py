@@ -75,6 +75,7 @@ def test_two_nights_become_two_versions_and_a_rerun_changes_nothing(fleet, tmp_p
     first = run_cli(fleet, tmp_path)
     assert first.returncode == 0, first.stderr
     assert "4 new log(s), 0 failed, 2 new model version(s)" in first.stdout
+    assert first.stdout.count("\n  map check: ") == 2  # each version's, under its line
     done = state(tmp_path)
     assert done == reference  # deterministic
     assert [v[:3] for v in done["versions"]] == [(1, NIGHTS[0], 2), (2, NIGHTS[1], 2)]
@@ -96,6 +97,8 @@ def test_two_nights_become_two_versions_and_a_rerun_changes_nothing(fleet, tmp_p
 
     assert site.sensor[Sensor.LEFT, SensorClass.WALL, Report.WALL] == pytest.approx(mean)
     assert site.sensor.sum(axis=-1) == pytest.approx(1.0)
+    checked = subprocess.run([sys.executable, "-m", "stages.cli", "check", str(version)], capture_output=True, text=True)
+    assert checked.returncode == 2 and checked.stderr.strip().endswith("its findings are in its map_issues.parquet (the catalog's map_issues view)")
     mtimes = {p: p.stat().st_mtime_ns for p in (tmp_path / "ws").rglob("*") if p.is_file()}
     again = run_cli(fleet, tmp_path)
     assert again.returncode == 0 and "nothing new" in again.stdout
