@@ -53,10 +53,11 @@ def fleet(fleet_logs, tmp_path) -> Path:
     return copy
 
 
-def run_cli(fleet: Path, tmp: Path, *extra: str, env: dict | None = None) -> subprocess.CompletedProcess:
-    """`growbw nightly` in a process of its own (so that it can be killed)."""
+def run_cli(fleet: Path, tmp: Path, *extra: str, env: dict | None = None, local: bool = True) -> subprocess.CompletedProcess:
+    """`growbw nightly` in a process of its own (so that it can be killed); with `local`,
+    every task in that process, else on a local Dask cluster of two workers."""
     cmd = [sys.executable, "-m", "stages.cli", "nightly", str(fleet), "--site", "k96", "--out", str(tmp / "ws"),
-           "--catalog", str(tmp / "cat.duckdb"), "--local", *extra]
+           "--catalog", str(tmp / "cat.duckdb"), *(["--local"] if local else ["--workers", "2"]), *extra]
     return subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, **(env or {})}, timeout=600)
 
 
@@ -170,6 +171,17 @@ def test_killed_at_any_point_a_rerun_finishes_with_nothing_lost_or_counted_twice
     killed = run_cli(fleet, tmp_path, env={"GROWBW_KILL_AT": point})
     assert killed.returncode == -9, (killed.returncode, killed.stderr)
     again = run_cli(fleet, tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert state(tmp_path) == reference
+
+
+def test_killed_while_a_cluster_checks_the_versions_a_rerun_finishes_the_same(fleet, tmp_path, reference):
+    """On a cluster a version is written once its check is back, after the next night was
+    learned from its state in hand: killed before the first is written, the rerun learns
+    both nights again, to the numbers of a run that read each state from disk."""
+    killed = run_cli(fleet, tmp_path, env={"GROWBW_KILL_AT": "written"}, local=False)
+    assert killed.returncode == -9, (killed.returncode, killed.stderr)
+    again = run_cli(fleet, tmp_path, local=False)
     assert again.returncode == 0, again.stderr
     assert state(tmp_path) == reference
 
