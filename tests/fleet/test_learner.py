@@ -3,6 +3,8 @@ night grows early, raises floors and counts the steps it leaves out."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -111,3 +113,22 @@ def test_a_night_without_steps_changes_nothing(koenig96):
     start = first.state.params
     assert start.actuator["r1"] == pytest.approx(factory_actuator_model())
     assert isinstance(start.for_robot("r1"), ModelParams)
+
+
+def test_a_versions_check_finds_the_same_on_one_thread_as_on_two(koenig96, traces):
+    """The nightly runs a version's check as a one-thread task on a worker, or on the
+    driver's threads: the same edits scored, to the same bits, and the same findings."""
+    from pipeline.check.edits import RemoveOpening, edited_map
+    from pipeline.fleet.versions import version_check
+
+    node, side = next((n, h) for n, spec in koenig96.nodes.items() for h in sorted(spec.openings))
+    broken = edited_map(koenig96, [RemoveOpening(node, side)])  # a door left off the map
+    settings = LearnSettings(workers=2)
+    night = learn_night(broken, {"r1": traces}, None, settings)
+    one = version_check(night, traces, replace(settings, workers=1))
+    two = version_check(night, traces, settings)
+    assert one.candidates, "no edit was scored"
+    assert [(f.kind, f.place, f.heading, f.evidence_bits) for f in one.candidates] == [
+        (f.kind, f.place, f.heading, f.evidence_bits) for f in two.candidates
+    ]
+    assert one.findings == two.findings and one.mismatch_bits == two.mismatch_bits
