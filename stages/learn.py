@@ -32,6 +32,7 @@ from pipeline.results.learned import (
     corridor_lengths_table,
     corridors_table,
     peak_rss_mb,
+    prior_symmetries,
     rounds_table,
     runs_table,
     sensor_model_table,
@@ -84,6 +85,13 @@ class LearnOutcome:
             lines.append(
                 f"{row['corridor']:<12} {row['learned_length_m']:>7} {row['probability']:>5.2f} "
                 f"{metres:>20} {sketch:>6}  [{row['min_m']}, {top}]"
+            )
+        symmetries = len(prior_symmetries(r.pomdp.topomap, r.settings))
+        if symmetries:
+            lines.append(
+                f"the map looks the same turned or mirrored ({symmetries} way{'s' if symmetries > 1 else ''}, doors, "
+                "equal lengths and priors included): the logs cannot tell those readings apart, and p counts them all "
+                "(a sketch_m or node coordinates that differ would tell them apart)"
             )
         if self.usage is not None:
             for u in self.usage.to_pylist():

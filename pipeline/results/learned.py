@@ -14,12 +14,17 @@ from pipeline.learn.grow_bw import LearnResult, LearnSettings
 from pipeline.learn.ranges import length_guess
 from pipeline.model.params import Action, LengthBounds, ModelParams, Outcome, Report, Sensor, SensorClass
 from pipeline.model.pomdp import Pomdp
+from pipeline.model.symmetry import group_symmetries
+from pipeline.model.topomap import TopoMap
 from pipeline.results.fine_lengths import FineLength, fine_lengths
 from pipeline.tables import make_table
 
 __all__ = [
     "most_probable_length",
     "exact_length_probabilities",
+    "exact_length_probability",
+    "symmetric_probabilities",
+    "prior_symmetries",
     "corridors_table",
     "corridor_lengths_table",
     "sensor_model_table",
@@ -46,15 +51,53 @@ def most_probable_length(pmf: np.ndarray, bounds: LengthBounds, q: float) -> tup
     return bounds.lmin + k, float(exact[k])
 
 
+def exact_length_probability(pmf: np.ndarray, bounds: LengthBounds, q: float, length: int) -> float:
+    """p(length = `length`) under a group's distribution, beyond its longest chain too
+    (an open-ended chain stays each metre with Q)."""
+    if length < bounds.lmin or (length > bounds.lmax and not bounds.open_ended):
+        return 0.0
+    if length < bounds.lmax:
+        return float(pmf[length - bounds.lmin])
+    last = float(pmf[-1])
+    return last * q ** (length - bounds.lmax) * (1.0 - q) if bounds.open_ended else last
+
+
+def prior_symmetries(topomap: TopoMap, settings: LearnSettings) -> list[dict[str, str]]:
+    """The map's symmetries that keep what the prior says of each group (its bounds, and
+    its sketch or coordinates as `settings` use them), as permutations of the groups."""
+    return group_symmetries(topomap, lambda g: (g.min_m, g.max_m, length_guess(g, settings)))
+
+
+def symmetric_probabilities(
+    pomdp: Pomdp, params: ModelParams, settings: LearnSettings, lengths: Mapping[str, int],
+) -> dict[str, float]:
+    """Each group's probability of its learned length (`lengths`), averaged over the
+    map's symmetries (`pipeline.model.symmetry`): on a symmetric map, with priors alike,
+    the twin readings of the logs explain them exactly as well, and in the twin reading
+    the group has the length its image learned. Without symmetries: the probability."""
+    symmetries = prior_symmetries(pomdp.topomap, settings)
+
+    def p(group: str, length: int) -> float:
+        return exact_length_probability(params.lengths[group], pomdp.bounds[group], pomdp.q, length)
+
+    return {
+        g: (p(g, length) + sum(p(perm[g], length) for perm in symmetries)) / (1 + len(symmetries))
+        for g, length in lengths.items()
+    }
+
+
 def corridors_table(
     pomdp: Pomdp, params: ModelParams, settings: LearnSettings, run_id: str = "",
     fine: Mapping[str, FineLength] | None = None,
 ) -> pa.Table:
     """One row per corridor; `sketch_m` is the map's guess that informed the prior; the
     lengths finer than a metre from `fine` (group -> `FineLength`), else from the learned
-    distributions alone."""
+    distributions alone. `probability` is that of the learned length, on a symmetric map
+    averaged over the symmetric readings of the logs (`symmetric_probabilities`)."""
     topomap = pomdp.topomap
     fine = fine or fine_lengths(pomdp, params.lengths, [])
+    learned = {g.name: most_probable_length(params.lengths[g.name], pomdp.bounds[g.name], pomdp.q) for g in topomap.groups}
+    honest = symmetric_probabilities(pomdp, params, settings, {g: length for g, (length, _) in learned.items()})
     rows: dict[str, list] = {k: [] for k in (
         "corridor", "grp", "learned_length_m", "probability", "min_m", "max_m", "open_ended",
         "sketch_m", "length_m", "length_lo_m", "length_hi_m", "traversals",
@@ -63,11 +106,10 @@ def corridors_table(
     for name in topomap.corridors:
         group = topomap.group_of(name)
         bounds = pomdp.bounds[group.name]
-        length, probability = most_probable_length(params.lengths[group.name], bounds, pomdp.q)
         rows["corridor"].append(name)
         rows["grp"].append(group.name)
-        rows["learned_length_m"].append(length)
-        rows["probability"].append(probability)
+        rows["learned_length_m"].append(learned[group.name][0])
+        rows["probability"].append(honest[group.name])
         rows["min_m"].append(bounds.lmin)
         rows["max_m"].append(bounds.lmax)
         rows["open_ended"].append(bounds.open_ended)
