@@ -89,8 +89,8 @@ class LearnOutcome:
         symmetries = len(prior_symmetries(r.pomdp.topomap, r.settings))
         if symmetries:
             lines.append(
-                f"the map looks the same turned or mirrored ({symmetries} way{'s' if symmetries > 1 else ''}, doors, "
-                "equal lengths and priors included): the logs cannot tell those readings apart, and p counts them all "
+                f"the map looks the same turned {symmetries} other way{'s' if symmetries > 1 else ''} (doors, equal "
+                "lengths and priors included): the logs cannot tell those readings apart, and p counts them all "
                 "(a sketch_m or node coordinates that differ would tell them apart)"
             )
         if self.usage is not None:

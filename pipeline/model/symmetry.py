@@ -1,12 +1,13 @@
-"""A map's symmetries: the rotations and mirror images of the compass that, with a
-renaming of its nodes, map the map onto itself (its corridors and their headings, its
-openings, its equality groups, and what the prior says of each group).
+"""A map's symmetries: the turns of the compass that, with a renaming of its nodes, map
+the map onto itself (its corridors and their headings, its openings, its equality groups,
+and what the prior says of each group).
 
 Logs start from an unknown pose, and the robot's compass is its own; on a symmetric map
 (a square floor with a door in the middle of each side) a reading of the logs and its
-rotated or mirrored twin explain them exactly as well, and EM settles in one of them. A
-group's length is then known only up to the symmetry, and a probability that ignores the
-twin reading claims more than the logs say (`pipeline.results.learned`).
+turned twin explain them exactly as well, and EM settles in one of them. A group's length
+is then known only up to the symmetry, and a probability that ignores the twin reading
+claims more than the logs say (`pipeline.results.learned`). A mirror image is no twin: it
+swaps the robot's left and right, its turns and its side sensors, which the log tells apart.
 """
 
 from __future__ import annotations
@@ -15,13 +16,10 @@ from collections.abc import Callable, Hashable
 
 from pipeline.model.topomap import Heading, LengthGroup, TopoMap
 
-__all__ = ["COMPASS_MAPS", "group_symmetries"]
+__all__ = ["COMPASS_TURNS", "group_symmetries"]
 
-COMPASS_MAPS: tuple[tuple[Heading, ...], ...] = tuple(
-    tuple(Heading((sign * h + k) % 4) for h in Heading) for sign in (1, -1) for k in range(4)
-)
-"""The 8 maps of the compass onto itself (4 rotations, 4 mirror images), each as the
-images of N, E, S, W; the first is the identity."""
+COMPASS_TURNS: tuple[tuple[Heading, ...], ...] = tuple(tuple(h.turned(k) for h in Heading) for k in range(4))
+"""The 4 turns of the compass, each as the images of N, E, S, W; the first is the identity."""
 
 
 def _corridor_map(topomap: TopoMap, compass: tuple[Heading, ...], first: str, image: str) -> dict[str, str] | None:
@@ -66,7 +64,7 @@ def group_symmetries(topomap: TopoMap, prior: Callable[[LengthGroup], Hashable])
     first = next(iter(topomap.nodes))
     by_name = {g.name: g for g in topomap.groups}
     found: list[dict[str, str]] = []
-    for compass in COMPASS_MAPS:
+    for compass in COMPASS_TURNS:
         for image in topomap.nodes:
             corridors = _corridor_map(topomap, compass, first, image)
             if corridors is None or len(set(corridors.values())) != len(topomap.corridors):

@@ -1,4 +1,4 @@
-"""A map's symmetries: turns and mirror images of the compass that map it onto itself."""
+"""A map's symmetries: turns of the compass that map it onto itself."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from pipeline.model.params import LengthBounds, ModelParams, factory_actuator_model, factory_sensor_model
 from pipeline.model.pomdp import compile_pomdp
-from pipeline.model.symmetry import COMPASS_MAPS, group_symmetries
+from pipeline.model.symmetry import COMPASS_TURNS, group_symmetries
 from pipeline.model.topomap import Heading, load_map, map_to_spec, parse_map
 from pipeline.results.learned import exact_length_probability, symmetric_probabilities
 from pipeline.settings import LearnSettings
@@ -26,30 +26,26 @@ def _square(**changes):
     return parse_map(spec, source="square.yaml")
 
 
-def test_the_compass_maps_are_the_eight_turns_and_mirrors():
-    assert len(set(COMPASS_MAPS)) == 8 and COMPASS_MAPS[0] == tuple(Heading)
-    for m in COMPASS_MAPS:  # each keeps opposite sides opposite
-        assert all(m[h.opposite] == m[h].opposite for h in Heading)
+def test_the_compass_turns_keep_left_and_right():
+    assert len(set(COMPASS_TURNS)) == 4 and COMPASS_TURNS[0] == tuple(Heading)
+    for m in COMPASS_TURNS:  # a turn keeps what is left of what: no mirror images
+        assert all(m[h.turned(1)] == m[h].turned(1) for h in Heading)
 
 
-def test_a_square_with_a_door_on_each_side_looks_the_same_eight_ways():
+def test_a_square_with_a_door_on_each_side_looks_the_same_four_ways():
     found = group_symmetries(load_map(EXAMPLES / "square" / "map.yaml"), BOUNDS)
-    assert len(found) == 7
+    assert len(found) == 3
     rows, columns = {"n1=c1=s1", "n2=c2=s2"}, {"w1=m1=e1", "w2=m2=e2"}
     assert any(all(perm[g] in columns for g in rows) for perm in found)  # a quarter turn
     for perm in found:
         assert sorted(perm) == sorted(perm.values())  # permutations of the groups
 
 
-def test_a_door_a_sketch_or_bounds_break_the_symmetry():
-    no_north_door = _square(N={})
-    (mirror,) = group_symmetries(no_north_door, BOUNDS)  # west and east doors swap
-    assert mirror == {"n1=c1=s1": "n2=c2=s2", "n2=c2=s2": "n1=c1=s1", "w1=m1=e1": "w1=m1=e1", "w2=m2=e2": "w2=m2=e2"}
-    one_sketch = _square(n1={"from": "NW", "to": "N", "heading": "E", "sketch_m": 17})
-    assert len(group_symmetries(one_sketch, BOUNDS)) == 1  # only the north-south mirror keeps n1's group
-    two = _square(n1={"from": "NW", "to": "N", "heading": "E", "sketch_m": 17},
-                  w1={"from": "W", "to": "NW", "heading": "N", "max_m": 16})
-    assert group_symmetries(two, BOUNDS) == []
+def test_a_door_or_a_sketch_breaks_the_symmetry_and_a_mirror_image_is_none():
+    (half_turn,) = group_symmetries(_square(N={}, S={}), BOUNDS)  # doors W and E only
+    assert half_turn == {"n1=c1=s1": "n2=c2=s2", "n2=c2=s2": "n1=c1=s1", "w1=m1=e1": "w2=m2=e2", "w2=m2=e2": "w1=m1=e1"}
+    assert group_symmetries(_square(N={}), BOUNDS) == []  # the west-east mirror would keep it: not a twin
+    assert group_symmetries(_square(n1={"from": "NW", "to": "N", "heading": "E", "sketch_m": 17}), BOUNDS) == []
 
 
 def test_the_example_buildings_have_no_symmetry():
@@ -57,11 +53,13 @@ def test_the_example_buildings_have_no_symmetry():
         assert group_symmetries(load_map(EXAMPLES / building / "map.yaml"), BOUNDS) == []
 
 
-@pytest.mark.parametrize(("doors", "expected"), [((), 1), (("J0",), 0), (("J0", "J2"), 1)])
-def test_a_straight_hallway_is_its_own_mirror_image_unless_a_door_says_which_end(doors, expected):
+@pytest.mark.parametrize(("doors", "expected"), [
+    ((), 1), ((("J0", "N"),), 0), ((("J0", "N"), ("J2", "N")), 0), ((("J0", "N"), ("J2", "S")), 1),
+])
+def test_a_straight_hallway_is_its_own_twin_end_for_end_unless_a_door_says_which_end(doors, expected):
     spec = map_to_spec(tiny_map((2, 2), openings=False))
-    for node in doors:
-        spec["nodes"][node] = {"openings": ["N"]}
+    for node, side in doors:
+        spec["nodes"][node] = {"openings": [side]}
     found = group_symmetries(parse_map(spec, source="hall.yaml"), BOUNDS)
     assert len(found) == expected
     if expected:
