@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import resource
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -69,13 +69,12 @@ def prior_symmetries(topomap: TopoMap, settings: LearnSettings) -> list[dict[str
 
 
 def symmetric_probabilities(
-    pomdp: Pomdp, params: ModelParams, settings: LearnSettings, lengths: Mapping[str, int],
+    pomdp: Pomdp, params: ModelParams, symmetries: Sequence[Mapping[str, str]], lengths: Mapping[str, int],
 ) -> dict[str, float]:
     """Each group's probability of its learned length (`lengths`), averaged over the
-    map's symmetries (`pipeline.model.symmetry`): on a symmetric map, with priors alike,
-    the twin readings of the logs explain them exactly as well, and in the twin reading
-    the group has the length its image learned. Without symmetries: the probability."""
-    symmetries = prior_symmetries(pomdp.topomap, settings)
+    map's `symmetries` (`prior_symmetries`): on a symmetric map, with priors alike, the
+    twin readings of the logs explain them exactly as well, and in a twin reading the
+    group has the length its image learned. Without symmetries: the probability."""
 
     def p(group: str, length: int) -> float:
         return exact_length_probability(params.lengths[group], pomdp.bounds[group], pomdp.q, length)
@@ -92,12 +91,15 @@ def corridors_table(
 ) -> pa.Table:
     """One row per corridor; `sketch_m` is the map's guess that informed the prior; the
     lengths finer than a metre from `fine` (group -> `FineLength`), else from the learned
-    distributions alone. `probability` is that of the learned length, on a symmetric map
-    averaged over the symmetric readings of the logs (`symmetric_probabilities`)."""
+    distributions alone. On a symmetric map (`prior_symmetries`) `probability` is the
+    learned length's averaged over the twin readings of the logs
+    (`symmetric_probabilities`), and the 90 % interval spans the group's and its images'
+    (in a twin reading the group has its image's length)."""
     topomap = pomdp.topomap
     fine = fine or fine_lengths(pomdp, params.lengths, [])
     learned = {g.name: most_probable_length(params.lengths[g.name], pomdp.bounds[g.name], pomdp.q) for g in topomap.groups}
-    honest = symmetric_probabilities(pomdp, params, settings, {g: length for g, (length, _) in learned.items()})
+    symmetries = prior_symmetries(topomap, settings)
+    honest = symmetric_probabilities(pomdp, params, symmetries, {g: length for g, (length, _) in learned.items()})
     rows: dict[str, list] = {k: [] for k in (
         "corridor", "grp", "learned_length_m", "probability", "min_m", "max_m", "open_ended",
         "sketch_m", "length_m", "length_lo_m", "length_hi_m", "traversals",
@@ -116,9 +118,10 @@ def corridors_table(
         guess = length_guess(group, settings)
         rows["sketch_m"].append(None if guess is None else guess[0])
         measured = fine[group.name]
+        readings = [fine[group.name], *(fine[perm[group.name]] for perm in symmetries)]
         rows["length_m"].append(measured.length_m)
-        rows["length_lo_m"].append(measured.lo_m)
-        rows["length_hi_m"].append(measured.hi_m)
+        rows["length_lo_m"].append(min(r.lo_m for r in readings))
+        rows["length_hi_m"].append(max(r.hi_m for r in readings))
         rows["traversals"].append(measured.traversals)
     return make_table("corridors", rows)
 

@@ -11,7 +11,7 @@ from pipeline.model.params import LengthBounds, ModelParams, factory_actuator_mo
 from pipeline.model.pomdp import compile_pomdp
 from pipeline.model.symmetry import COMPASS_TURNS, group_symmetries
 from pipeline.model.topomap import Heading, load_map, map_to_spec, parse_map
-from pipeline.results.learned import exact_length_probability, symmetric_probabilities
+from pipeline.results.learned import exact_length_probability, prior_symmetries, symmetric_probabilities
 from pipeline.settings import LearnSettings
 from tests.helpers import EXAMPLES, tiny_map
 
@@ -75,10 +75,10 @@ def test_the_probability_of_a_length_on_a_symmetric_map_counts_the_twin_reading(
     first, second = np.full(5, 0.025), np.full(5, 0.025)
     first[1], second[3] = 0.9, 0.9
     params = ModelParams({"c0": first, "c1": second}, factory_sensor_model(), factory_actuator_model())
-    honest = symmetric_probabilities(pomdp, params, LearnSettings(), {"c0": 3, "c1": 5})
+    honest = symmetric_probabilities(pomdp, params, prior_symmetries(topomap, LearnSettings()), {"c0": 3, "c1": 5})
     assert honest == pytest.approx({"c0": (0.9 + 0.025) / 2, "c1": (0.9 + 0.025) / 2})
     one_door = parse_map({**map_to_spec(topomap), "nodes": {"J0": {"openings": ["N"]}, "J1": {}, "J2": {}}}, source="h.yaml")
-    plain = symmetric_probabilities(compile_pomdp(one_door, bounds), params, LearnSettings(), {"c0": 3, "c1": 5})
+    plain = symmetric_probabilities(compile_pomdp(one_door, bounds), params, prior_symmetries(one_door, LearnSettings()), {"c0": 3, "c1": 5})
     assert plain == pytest.approx({"c0": 0.9, "c1": 0.9})  # a door tells the ends apart
 
 
@@ -88,3 +88,21 @@ def test_exact_length_probabilities_sum_to_one(lmin, extra, open_ended, q, seed)
     pmf = np.random.default_rng(seed).dirichlet(np.ones(bounds.n_chains))
     total = sum(exact_length_probability(pmf, bounds, q, length) for length in range(bounds.lmax + 400))
     assert total == pytest.approx(1.0, abs=1e-9)
+
+
+def test_on_a_symmetric_map_the_interval_spans_the_twin_readings():
+    """Read end for end, the 3 m corridor is the 5 m one: its 90 % interval must hold both."""
+    from pipeline.results.fine_lengths import FineLength
+    from pipeline.results.learned import corridors_table
+
+    bounds = {"c0": LengthBounds(2, 6, False), "c1": LengthBounds(2, 6, False)}
+    first, second = np.full(5, 0.025), np.full(5, 0.025)
+    first[1], second[3] = 0.9, 0.9
+    params = ModelParams({"c0": first, "c1": second}, factory_sensor_model(), factory_actuator_model())
+    fine = {"c0": FineLength(3.1, 2.9, 3.3, 4), "c1": FineLength(5.2, 5.0, 5.4, 4)}
+    hall = tiny_map((3, 5), openings=False)
+    door = parse_map({**map_to_spec(hall), "nodes": {"J0": {"openings": ["N"]}, "J1": {}, "J2": {}}}, source="h.yaml")
+    for topomap, expected in ((hall, (2.9, 5.4)), (door, (2.9, 3.3))):
+        row = corridors_table(compile_pomdp(topomap, bounds), params, LearnSettings(), fine=fine).to_pylist()[0]
+        assert (row["corridor"], row["length_m"], row["learned_length_m"]) == ("c0", 3.1, 3)
+        assert (row["length_lo_m"], row["length_hi_m"]) == expected
