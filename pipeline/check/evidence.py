@@ -24,7 +24,7 @@ from pipeline.learn.ranges import make_priors, regrid_lengths
 from pipeline.learn.inference import ModelArrays, forward_blocks, observation_table
 from pipeline.learn.kernels import forward_log_likelihoods
 from pipeline.model.params import LengthBounds, ModelParams, uniform_lengths
-from pipeline.model.pomdp import Pomdp, compile_pomdp
+from pipeline.model.pomdp import Pomdp, compile_pomdp, state_combos
 from pipeline.model.topomap import TopoMap
 from pipeline.model.traces import Trace
 from pipeline.settings import LearnSettings
@@ -188,13 +188,7 @@ def side_class_combo(pomdp: Pomdp, changes: Mapping[tuple[int, int], int]) -> np
     side_class = pomdp.locations.side_class.copy()
     for (node, side), cls in changes.items():
         side_class[node, side] = cls
-    n_loc = len(side_class)
-    heading = pomdp.heading.astype(np.int64)
-    loc = np.repeat(np.arange(n_loc), 4)
-    front = side_class[loc, heading]
-    left = side_class[loc, (heading + 3) % 4]
-    right = side_class[loc, (heading + 1) % 4]
-    return (front * 9 + left * 3 + right).astype(np.uint8)
+    return state_combos(side_class)
 
 
 def with_side_classes(pomdp: Pomdp, arrays: ModelArrays, changes: Mapping[tuple[int, int], int]) -> ModelArrays:

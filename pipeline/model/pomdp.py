@@ -55,6 +55,7 @@ __all__ = [
     "Transitions",
     "Pomdp",
     "compile_pomdp",
+    "state_combos",
     "length_hazards",
     "lengths_from_hazards",
     "N_COMBOS",
@@ -433,6 +434,17 @@ def require_fits(size: PomdpSize, memory_mb: float, source: str = "the map") -> 
         raise ModelError(msg)
 
 
+def state_combos(side_class: np.ndarray) -> np.ndarray:
+    """Each state's (front, left, right) true classes as one combo index, shape (4 L,),
+    uint8: the locations' side classes (shape (L, 4)) seen from each of the 4 headings."""
+    heading = np.tile(np.arange(4, dtype=np.int8), len(side_class))
+    loc = np.repeat(np.arange(len(side_class)), 4)
+    front = side_class[loc, heading]
+    left = side_class[loc, (heading + 3) % 4]
+    right = side_class[loc, (heading + 1) % 4]
+    return (front * 9 + left * 3 + right).astype(np.uint8)
+
+
 def compile_pomdp(
     topomap: TopoMap,
     bounds: Mapping[str, LengthBounds],
@@ -551,11 +563,7 @@ def compile_pomdp(
         side_class=side_class,
     )
     heading = np.tile(np.arange(4, dtype=np.int8), n_loc)
-    state_loc = np.repeat(np.arange(n_loc), 4)
-    front = side_class[state_loc, heading]
-    left = side_class[state_loc, (heading + 3) % 4]
-    right = side_class[state_loc, (heading + 1) % 4]
-    combo = (front * 9 + left * 3 + right).astype(np.uint8)
+    combo = state_combos(side_class)
     return Pomdp(
         topomap=topomap,
         bounds=dict(bounds),
