@@ -114,8 +114,6 @@ def check_learned(
     return result
 
 
-
-
 def check_run(
     run_dir: Path,
     map_path: Path | None = None,
