@@ -317,9 +317,8 @@ def _parallel_chains(
     The moves as `_move_rows`, in the order: out of each end into every chain, then
     each chain's cells, position by position, both ways (a looping cell's stay first)."""
     lengths = np.arange(b.lmin, b.lmax + 1)
-    chain_start = {int(length): table.add_cells(ci, int(length), range(1, int(length))) for length in lengths}
+    starts = np.array([table.add_cells(ci, int(length), range(1, int(length))) for length in lengths])
     ahead, back = int(c.heading), int(c.heading.opposite)
-    starts = np.array([chain_start[int(length)] for length in lengths])
     # out of `from` into position 1 of each chain (the `to` node for a 1 m chain), and out
     # of `to` into position l - 1 (the `from` node for a 1 m chain)
     into_first = np.where(lengths == 1, ends[1], starts)
