@@ -6,8 +6,9 @@ the heading has left it by more than 60 degrees (the new reference is then 90 de
 away, so a wide turn or a wobble gives exactly one report, and a turn-around two). At a
 turn the progress is rounded to the nearest metre. The reference follows the building's
 grid, corridors being straight and perpendicular: with a laser, the orientation of the
-walls in each scan (modulo 90 degrees) corrects the odometry's heading drift; without one,
-the headings of straight driving over the last and next 30 m do. Before all this, the
+walls in each scan (modulo 90 degrees) corrects the odometry's heading drift; with a sonar
+ring, the line that a side sonar's echoes draw along a wall over a metre of driving does;
+with neither, the headings of straight driving over the last and next 30 m. Before all this, the
 odometry's scale error is measured against the range to walls straight ahead
 (`odometry_scale`) and corrected.
 

@@ -1,9 +1,10 @@
 """The building grid's orientation in the odometry frame: from the walls in laser
-scans, or from the headings of straight driving."""
+scans or along a sonar ring's echoes, or from the headings of straight driving."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,7 +19,10 @@ from pipeline.discretise.records import (
 )
 from pipeline.discretise.settings import DiscretiseSettings
 
-__all__ = ["GridTrack", "Observations", "grid_observations", "grid_track", "odometry_grid", "scan_features"]
+__all__ = [
+    "GridTrack", "Observations", "grid_observations", "grid_track", "odometry_grid", "scan_features",
+    "sonar_wall_observations", "unwrapped",
+]
 
 Observations = tuple[np.ndarray, np.ndarray, np.ndarray]
 """Per scan or reading: time (int ns) and two values, shapes (n,)."""
@@ -101,3 +105,67 @@ def odometry_grid(odometry: Odometry, settings: DiscretiseSettings) -> GridTrack
     window = cz[hi] - cz[np.minimum(lo, hi)]
     return GridTrack(odometry.t_ns, np.angle(window) / 4.0)
 
+
+def sonar_wall_observations(
+    odometry: Odometry, batches: Iterable[RayBatch], settings: DiscretiseSettings
+) -> Observations:
+    """The walls' orientation beside the way from a sonar ring, as `grid_observations` has
+    it from a laser: the direction from the point of a side-facing sonar's echo to the
+    point of the same sonar's first echo `sonar_pair_m[0]` of driving later (both in the
+    odometry frame) is the wall's.
+
+    Over the metre or so between two echoes the odometry's heading drifts by a degree or
+    two even on a worn robot, where the headings of straight driving drift by tens of
+    degrees over the travel it takes to average them (`odometry_grid`). A pair is kept
+    when the robot drove at most `sonar_pair_m[1]` between its echoes without turning,
+    both are within `sonar_wall_m`, and the range changed no more than driving at 30
+    degrees to the wall would change it (more is a door's edge or a corner, not a wall)."""
+    side, m = settings.side, settings.motion
+    times, parts = [], []
+    for rays in batches:
+        a = np.asarray(rays.angle_rad, dtype=float)
+        r = np.asarray(rays.range_m, dtype=float)
+        keep = np.isfinite(r) & (r < m.sonar_wall_m) & (np.abs(np.cos(a)) <= math.sin(side.sonar_open_rad))
+        times.append(np.asarray(rays.t_ns, dtype=np.int64)[keep])
+        parts.append(np.stack([np.asarray(rays.origin_x_m)[keep], np.asarray(rays.origin_y_m)[keep], a[keep], r[keep]]))
+    empty = np.zeros(0)
+    if not parts or len(odometry) < 2 or sum(len(t) for t in times) < 2:
+        return empty.astype(np.int64), empty, empty
+    t = np.concatenate(times)
+    ox, oy, a, r = np.concatenate(parts, axis=1)
+    _, sonar = np.unique(np.round(np.stack([ox, oy, a], axis=1), 3), axis=0, return_inverse=True)
+    sonar = sonar.reshape(-1)
+    order = np.lexsort((t, sonar))
+    t, ox, oy, a, r, sonar = t[order], ox[order], oy[order], a[order], r[order], sonar[order]
+    step = np.hypot(np.diff(odometry.x_m), np.diff(odometry.y_m))
+    odometer = np.interp(t, odometry.t_ns, np.concatenate([[0.0], np.cumsum(step)]))
+    x = np.interp(t, odometry.t_ns, odometry.x_m)
+    y = np.interp(t, odometry.t_ns, odometry.y_m)
+    yaw = np.interp(t, odometry.t_ns, odometry.yaw_rad)
+    lx, ly = ox + r * np.cos(a), oy + r * np.sin(a)
+    px, py = x + np.cos(yaw) * lx - np.sin(yaw) * ly, y + np.sin(yaw) * lx + np.cos(yaw) * ly
+    lo, hi = m.sonar_pair_m
+    # each echo's partner: the same sonar's first echo `lo` metres of driving later
+    key = sonar * (odometer.max() + 2.0 * hi + 1.0) + odometer  # sorted: by sonar, then driving
+    j = np.minimum(np.searchsorted(key, key + lo), len(key) - 1)
+    travel = odometer[j] - odometer
+    pair = (
+        (sonar[j] == sonar) & (travel >= lo) & (travel <= hi)
+        & (np.abs(yaw[j] - yaw) <= m.grid_straight_rad_per_m * travel)
+        & (np.abs(r[j] - r) <= 0.1 + 0.5 * travel)
+    )
+    i, j = np.flatnonzero(pair), j[pair]
+    wall = np.arctan2(py[j] - py[i], px[j] - px[i])
+    alpha = np.angle(np.exp(4j * (wall - 0.5 * (yaw[i] + yaw[j])))) / 4.0
+    t_pair = t[j]
+    by_time = np.argsort(t_pair, kind="stable")
+    return t_pair[by_time], alpha[by_time], np.full(len(by_time), m.sonar_pair_weight)
+
+
+def unwrapped(grid: GridTrack | None) -> GridTrack | None:
+    """The track with its 90-degree wraps removed, so that interpolating between two
+    observations on either side of a wrap stays near both (a worn robot's grid, in its
+    odometry's frame, turns through a wrap every few tens of metres)."""
+    if grid is None:
+        return None
+    return GridTrack(grid.t_ns, np.unwrap(grid.g_rad, period=math.pi / 2))

@@ -31,6 +31,13 @@ class MotionSettings:
     grid_window_m: float = 30.0
     """Travel over which the odometry's headings estimate the grid (without a laser)."""
     grid_straight_rad_per_m: float = 0.15
+    sonar_wall_m: float = 3.0
+    """Sonar echoes nearer than this beside the way line up along the wall they come from."""
+    sonar_pair_m: tuple[float, float] = (0.25, 1.5)
+    """Two echoes of one side sonar give the wall's direction when the robot drove this far
+    between them (longer: the wall may have turned)."""
+    sonar_pair_weight: float = 0.5
+    """How much one pair of echoes moves the grid's low-pass (a laser scan's is its resultant)."""
 
 
 @dataclass(frozen=True)

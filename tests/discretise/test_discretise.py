@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from pipeline.discretise import grid
 from pipeline.discretise import (
     DiscretiseSettings,
     Odometry,
@@ -252,3 +253,56 @@ def test_the_sonar_ring_sees_walls_beside_it_and_a_door_ahead():
     assert not np.isin(front[:9], [Report.SMALL, Report.MEDIUM, Report.LARGE]).any()
     assert (left[[1, 2, 7, 8]] == Report.WALL).all() and (right[[1, 2, 5, 6]] == Report.WALL).all()
     assert left[4] >= Report.SMALL and left[4] != NO_READING  # the side corridor
+
+
+# -- a worn robot's heading drift, without a laser ----------------------------------------
+
+LONG_CORRIDOR = [((-1, 1), (41, 1)), ((-1, -1), (41, -1)), ((41, -1), (41, 1)), ((-1, -1), (-1, 1))]
+
+
+def drifting(truth: Odometry, drift_rad_per_m: float) -> Odometry:
+    """The odometry of a robot whose heading drifts by `drift_rad_per_m` per metre driven
+    along the true motion `truth` (distances right, heading wrong)."""
+    step = np.hypot(np.diff(truth.x_m), np.diff(truth.y_m))
+    travelled = np.concatenate([[0.0], np.cumsum(step)])
+    yaw = truth.yaw_rad + drift_rad_per_m * travelled
+    mid = 0.5 * (yaw[1:] + yaw[:-1])
+    x = np.concatenate([[0.0], np.cumsum(step * np.cos(mid))])
+    y = np.concatenate([[0.0], np.cumsum(step * np.sin(mid))])
+    return Odometry.from_arrays(truth.t_ns, x, y, yaw)
+
+
+def test_a_sonar_ring_follows_the_walls_where_the_heading_drifts_3_degrees_a_metre():
+    """40 m down a straight corridor, the odometry's heading turning 3 degrees a metre
+    (120 degrees in all): the side sonars' echoes line up along the walls, so the grid is
+    tracked within a few degrees, every step is a forward step on the axis, and the log is
+    usable. The odometry's headings alone (averaged over 30 m of driving) lose the grid."""
+    truth = drive([("go", 40.0)], speed=0.5)
+    worn = drifting(truth, math.radians(3.0))
+    rays = sonar(truth, LONG_CORRIDOR)
+    settings = DiscretiseSettings()
+    obs = grid.sonar_wall_observations(worn, rays, settings)
+    assert len(obs[0]) > 100
+    track = grid.unwrapped(grid.grid_track(worn, obs, settings))
+    assert track is not None
+    # the corridor runs along x: the grid, in the odometry's frame, is its heading's error
+    error = np.interp(worn.t_ns, track.t_ns, track.g_rad) - (worn.yaw_rad - truth.yaw_rad)
+    folded = np.degrees(np.angle(np.exp(4j * error)) / 4)
+    late = worn.t_ns >= track.t_ns[0] + 2_000_000_000
+    assert np.percentile(np.abs(folded[late]), 95) < 3.0
+    out = discretise(worn, rays)
+    assert list(out.actions) == [F] * 40
+    assert out.usable.all()
+    by_heading = grid.odometry_grid(worn, settings)
+    lost = np.interp(worn.t_ns, by_heading.t_ns, by_heading.g_rad) - (worn.yaw_rad - truth.yaw_rad)
+    assert np.percentile(np.abs(np.degrees(np.angle(np.exp(4j * lost)) / 4)), 95) > 10.0
+
+
+def test_a_sonar_pair_across_a_door_or_a_turn_is_no_wall():
+    """Echoes on either side of a door's edge (the range jumps) and echoes either side of
+    a turn give no wall direction; those along a wall do."""
+    odometry = drive([("go", 11.0), ("turn", 90), ("go", 0.5)], speed=0.5)
+    obs = grid.sonar_wall_observations(odometry, sonar(odometry), DiscretiseSettings())
+    yaw = np.interp(obs[0], odometry.t_ns, odometry.yaw_rad)
+    wall = np.degrees(np.angle(np.exp(4j * (yaw + obs[1]))) / 4)
+    assert len(wall) > 50 and np.percentile(np.abs(wall), 95) < 2.0  # the walls run along x
