@@ -298,9 +298,11 @@ def test_a_sonar_ring_follows_the_walls_where_the_heading_drifts_3_degrees_a_met
     assert np.percentile(np.abs(np.degrees(np.angle(np.exp(4j * lost)) / 4)), 95) > 10.0
 
 
-def test_a_sonar_pair_across_a_door_or_a_turn_is_no_wall():
-    """Echoes on either side of a door's edge (the range jumps) and echoes either side of
-    a turn give no wall direction; those along a wall do."""
+def test_a_corridor_with_a_door_a_side_corridor_and_a_turn_gives_its_walls_direction():
+    """Along the corridor with a door on one side and a corridor on the other, ending in
+    a turn on the spot: the side sonars' pairs of echoes say the walls run along x, within
+    2 degrees for 95 % of them (the gaps' jumps in range and the turn give none, or ones
+    square to the walls, the same direction modulo 90 degrees)."""
     odometry = drive([("go", 11.0), ("turn", 90), ("go", 0.5)], speed=0.5)
     obs = grid.sonar_wall_observations(odometry, sonar(odometry), DiscretiseSettings())
     yaw = np.interp(obs[0], odometry.t_ns, odometry.yaw_rad)

@@ -29,9 +29,9 @@ def test_a_worn_pioneers_sonar_log_stays_on_the_axes(tmp_path: Path) -> None:
     out = discretise(odometry, ray_batches(directory))
     assert out.usable.mean() >= 0.95
     route = pq.read_table(log.with_suffix(".route.parquet"), columns=["heading"])["heading"].to_pylist()
-    true_turns = sum(a != b for a, b in zip(route, route[1:]))  # a turn-around counts once here, twice in the log
+    true_turns = sum(a != b for a, b in zip(route, route[1:]))  # the nearest compass heading, per quarter turn
     turns = int((out.actions != Action.FORWARD).sum())
-    assert true_turns <= turns <= 2 * true_turns
+    assert abs(turns - true_turns) <= 2
     reference = discretise_reference(odometry, ray_batches(directory, reference=True))
     for name in ("t_ns", "actions", "reports", "usable"):
         np.testing.assert_array_equal(getattr(out, name), getattr(reference, name), err_msg=name)
