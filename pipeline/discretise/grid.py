@@ -14,6 +14,7 @@ from pipeline.discretise.records import (
     Odometry,
     RayBatch,
     ScanBatch,
+    first_later,
     flat_ranges,
     shots_of,
 )
@@ -97,7 +98,7 @@ def odometry_grid(odometry: Odometry, settings: DiscretiseSettings) -> GridTrack
     z = np.where(straight, step, 0.0) * np.exp(4j * heading)
     if np.abs(z).sum() == 0:
         return None
-    travelled = np.concatenate([[0.0], np.cumsum(step)])
+    travelled = odometry.travelled_m()
     cz = np.concatenate([[0], np.cumsum(z)])
     lo = np.searchsorted(travelled, travelled - settings.motion.grid_window_m)
     hi = np.searchsorted(travelled, travelled + settings.motion.grid_window_m, side="right")
@@ -137,17 +138,14 @@ def sonar_wall_observations(
     sonar = sonar.reshape(-1)
     order = np.lexsort((t, sonar))
     t, ox, oy, a, r, sonar = t[order], ox[order], oy[order], a[order], r[order], sonar[order]
-    step = np.hypot(np.diff(odometry.x_m), np.diff(odometry.y_m))
-    odometer = np.interp(t, odometry.t_ns, np.concatenate([[0.0], np.cumsum(step)]))
+    odometer = np.interp(t, odometry.t_ns, odometry.travelled_m())
     x = np.interp(t, odometry.t_ns, odometry.x_m)
     y = np.interp(t, odometry.t_ns, odometry.y_m)
     yaw = np.interp(t, odometry.t_ns, odometry.yaw_rad)
     lx, ly = ox + r * np.cos(a), oy + r * np.sin(a)
     px, py = x + np.cos(yaw) * lx - np.sin(yaw) * ly, y + np.sin(yaw) * lx + np.cos(yaw) * ly
     lo, hi = m.sonar_pair_m
-    # each echo's partner: the same sonar's first echo `lo` metres of driving later
-    key = sonar * (odometer.max() + 2.0 * hi + 1.0) + odometer  # sorted: by sonar, then driving
-    j = np.minimum(np.searchsorted(key, key + lo), len(key) - 1)
+    j = first_later(sonar, odometer, lo)
     travel = odometer[j] - odometer
     pair = (
         (sonar[j] == sonar) & (travel >= lo) & (travel <= hi)

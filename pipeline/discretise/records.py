@@ -10,7 +10,10 @@ from numpy.typing import ArrayLike
 from pipeline.discretise.kernels import expand_scans
 from pipeline.discretise.time_kernels import ring_rounds
 
-__all__ = ["DiscreteReports", "Motion", "Odometry", "RayBatch", "ScanBatch", "Shots", "flat_ranges", "shots_of", "sonar_rounds"]
+__all__ = [
+    "DiscreteReports", "Motion", "Odometry", "RayBatch", "ScanBatch", "Shots", "first_later", "flat_ranges", "shots_of",
+    "sonar_rounds",
+]
 
 
 @dataclass(frozen=True)
@@ -35,6 +38,10 @@ class Odometry:
 
     def __len__(self) -> int:
         return len(self.t_ns)
+
+    def travelled_m(self) -> np.ndarray:
+        """Distance driven up to each sample (any direction), shape (N,)."""
+        return np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(self.x_m), np.diff(self.y_m)))])
 
     def scaled(self, factor: float) -> Odometry:
         """The same motion with every distance multiplied by `factor`."""
@@ -176,6 +183,15 @@ class DiscreteReports:
 
     def __len__(self) -> int:
         return len(self.t_ns)
+
+
+def first_later(sensor: np.ndarray, travelled_m: np.ndarray, baseline_m: float) -> np.ndarray:
+    """For readings sorted by sensor, then time (`travelled_m`: the odometer at each):
+    the index of each one's partner, the same sensor's first reading at least
+    `baseline_m` of driving later; where there is none, the last reading (of whichever
+    sensor: compare the sensors)."""
+    key = travelled_m + 1e9 * np.asarray(sensor)
+    return np.minimum(np.searchsorted(key, key + baseline_m), len(key) - 1)
 
 
 def sonar_rounds(sensor: np.ndarray) -> np.ndarray:

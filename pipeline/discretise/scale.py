@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from pipeline.discretise.grid import scan_features
-from pipeline.discretise.records import Odometry, RayBatch
+from pipeline.discretise.records import Odometry, RayBatch, first_later
 from pipeline.discretise.settings import DiscretiseSettings
 
 __all__ = ['ahead_ranges', 'odometry_scale']
@@ -47,13 +47,12 @@ def odometry_scale(
         return 1.0
     order = np.lexsort((t, key))
     t, key, rng = t[order], key[order], rng[order]
-    travelled = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(odometry.x_m), np.diff(odometry.y_m)))])
+    travelled = odometry.travelled_m()
     here = np.interp(t, odometry.t_ns, travelled)
     yaw = np.interp(t, odometry.t_ns, odometry.yaw_rad)
     # pair each reading with the first of the same sensor a baseline further on
     baseline = settings.scale.scale_baseline_m
-    later = np.searchsorted(here + 1e9 * key, here + 1e9 * key + baseline)
-    later = np.minimum(later, len(t) - 1)
+    later = first_later(key, here, baseline)
     i = np.arange(len(t))
     progress = here[later] - here[i]
     drop = rng[i] - rng[later]
