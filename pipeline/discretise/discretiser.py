@@ -12,7 +12,7 @@ from pipeline.discretise import grid as compiled_grid
 from pipeline.discretise import motion as compiled_motion
 from pipeline.discretise.corners import corner_odometer
 from pipeline.discretise.evidence import Evidence
-from pipeline.discretise.grid import GridTrack, Observations, odometry_grid, sonar_wall_observations, unwrapped
+from pipeline.discretise.grid import GridTrack, Observations, odometry_grid, side_echoes, sonar_wall_observations, unwrapped
 from pipeline.discretise.records import DiscreteReports, Motion, Odometry, RayBatch, ScanBatch
 from pipeline.discretise.reports import make_reports
 from pipeline.discretise.scale import ahead_ranges, odometry_scale
@@ -59,8 +59,8 @@ def discretise(
     passes: NumericPasses = COMPILED,
 ) -> DiscreteReports:
     """Odometry plus range data -> reports. `ray_batches` is read three times: grid
-    orientation and range ahead, wall distances, open/closed evidence (a sonar ring's a
-    fourth, for the walls' orientation once the scale is known); pass a sequence, or
+    orientation and range ahead (and a sonar ring's echoes beside the way, for the walls'
+    orientation once the scale is known), wall distances, open/closed evidence; pass a sequence, or
     a callable that returns a fresh iterator each time to stream from disk (a one-shot
     iterator would be used up by the first pass and is refused)."""
     settings = settings or DiscretiseSettings()
@@ -71,10 +71,12 @@ def discretise(
     def batches() -> Iterator[RayBatch | ScanBatch]:
         return iter(ray_batches()) if callable(ray_batches) else iter(ray_batches)
 
-    obs, ahead = [], []
+    obs, ahead, echoes = [], [], []
     laser = False
     for b in batches():
         laser = laser or b.laser
+        if not b.laser:
+            echoes.append(side_echoes(b, settings))
         o, a = passes.scan_features(b, settings)
         obs.append(o)
         ahead.append(a)
@@ -90,7 +92,7 @@ def discretise(
         observations = (t, np.concatenate([o[1] for o in obs]), np.concatenate([o[2] for o in obs]))
         grid = passes.grid_track(odometry, observations, settings) if len(t) else None
     if grid is None and not laser:
-        observations = sonar_wall_observations(odometry, batches(), settings)
+        observations = sonar_wall_observations(odometry, echoes, settings)
         grid = unwrapped(passes.grid_track(odometry, observations, settings)) if len(observations[0]) else None
     if grid is None:
         grid = odometry_grid(odometry, settings)

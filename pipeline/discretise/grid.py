@@ -22,7 +22,7 @@ from pipeline.discretise.settings import DiscretiseSettings
 
 __all__ = [
     "GridTrack", "Observations", "grid_observations", "grid_track", "odometry_grid", "scan_features",
-    "sonar_wall_observations", "unwrapped",
+    "side_echoes", "sonar_wall_observations", "unwrapped",
 ]
 
 Observations = tuple[np.ndarray, np.ndarray, np.ndarray]
@@ -120,20 +120,15 @@ def sonar_wall_observations(
     degrees over the travel it takes to average them (`odometry_grid`). A pair is kept
     when the robot drove at most `sonar_pair_m[1]` between its echoes without turning,
     both are within `sonar_wall_m`, and the range changed no more than driving at 30
-    degrees to the wall would change it (more is a door's edge or a corner, not a wall)."""
-    side, m = settings.side, settings.motion
-    times, parts = [], []
-    for rays in batches:
-        a = np.asarray(rays.angle_rad, dtype=float)
-        r = np.asarray(rays.range_m, dtype=float)
-        keep = np.isfinite(r) & (r < m.sonar_wall_m) & (np.abs(np.cos(a)) <= math.sin(side.sonar_open_rad))
-        times.append(np.asarray(rays.t_ns, dtype=np.int64)[keep])
-        parts.append(np.stack([np.asarray(rays.origin_x_m)[keep], np.asarray(rays.origin_y_m)[keep], a[keep], r[keep]]))
+    degrees to the wall would change it (more is a door's edge or a corner, not a wall).
+    `batches` may be the rays as logged or their `side_echoes` already."""
+    m = settings.motion
+    echoes = [side_echoes(rays, settings) for rays in batches]
     empty = np.zeros(0)
-    if not parts or len(odometry) < 2 or sum(len(t) for t in times) < 2:
+    if len(odometry) < 2 or sum(len(e) for e in echoes) < 2:
         return empty.astype(np.int64), empty, empty
-    t = np.concatenate(times)
-    ox, oy, a, r = np.concatenate(parts, axis=1)
+    t = np.concatenate([e.t_ns for e in echoes])
+    ox, oy, a, r = (np.concatenate([getattr(e, f) for e in echoes]) for f in ("origin_x_m", "origin_y_m", "angle_rad", "range_m"))
     _, sonar = np.unique(np.round(np.stack([ox, oy, a], axis=1), 3), axis=0, return_inverse=True)
     sonar = sonar.reshape(-1)
     order = np.lexsort((t, sonar))
@@ -158,6 +153,20 @@ def sonar_wall_observations(
     t_pair = t[j]
     by_time = np.argsort(t_pair, kind="stable")
     return t_pair[by_time], alpha[by_time], np.full(len(by_time), m.sonar_pair_weight)
+
+
+def side_echoes(rays: RayBatch, settings: DiscretiseSettings) -> RayBatch:
+    """The echoes `sonar_wall_observations` uses: from sonars facing the side (within
+    `sonar_open_rad` of square on), nearer than `sonar_wall_m`. Small enough to keep from
+    the discretiser's first pass over the rays, which then need no pass of their own."""
+    a = np.asarray(rays.angle_rad, dtype=float)
+    r = np.asarray(rays.range_m, dtype=float)
+    keep = np.isfinite(r) & (r < settings.motion.sonar_wall_m) & (np.abs(np.cos(a)) <= math.sin(settings.side.sonar_open_rad))
+    return RayBatch(
+        np.asarray(rays.t_ns, dtype=np.int64)[keep], np.asarray(rays.origin_x_m, dtype=float)[keep],
+        np.asarray(rays.origin_y_m, dtype=float)[keep], a[keep], r[keep],
+        np.asarray(rays.max_range_m, dtype=float)[keep], np.asarray(rays.scan)[keep], laser=rays.laser,
+    )
 
 
 def unwrapped(grid: GridTrack | None) -> GridTrack | None:
