@@ -92,6 +92,9 @@ def discretise(
         observations = (t, np.concatenate([o[1] for o in obs]), np.concatenate([o[2] for o in obs]))
         grid = passes.grid_track(odometry, observations, settings) if len(t) else None
     if grid is None and not laser:
+        # unwrapped: a worn robot's grid turns through a wrap every few tens of metres (the
+        # laser's track has the same wraps; unwrapping it too measured mixed on the harder
+        # simulated buildings and on ACES, so it is left as it was)
         observations = sonar_wall_observations(odometry, echoes, settings)
         grid = unwrapped(passes.grid_track(odometry, observations, settings)) if len(observations[0]) else None
     if grid is None:
